@@ -1,0 +1,45 @@
+"""``formplan check SCENARIO``: load, validate and summarise a scenario."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from formplan.scenario import load_scenario
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="validate a scenario and summarise it",
+                       description="Load and validate a scenario (a built-in name or a YAML path), then print "
+                                   "its bounds, obstacles, formation, and the validity and clearance of the "
+                                   "formation at the start and goal poses. Exit 2 with a one-line reason when "
+                                   "the scenario is invalid.")
+    p.add_argument("scenario", metavar="SCENARIO", help="built-in name (see `formplan scenarios`) or YAML path")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario, check_poses=False)
+    problems = {w: sc.describe_pose(w) for w in ("start", "goal")}
+    f = sc.formation
+    (x0, x1), (y0, y1) = sc.bounds
+    kinds: dict[str, int] = {}
+    for o in sc.world.obstacles:
+        kinds[o.kind] = kinds.get(o.kind, 0) + 1
+    print(f"scenario   {sc.name}" + (f"  ({sc.path})" if sc.path else ""))
+    print(f"bounds     x [{x0:g}, {x1:g}]  y [{y0:g}, {y1:g}] m")
+    print(f"obstacles  {len(sc.world.obstacles)} (" + ", ".join(f"{v} {k}" for k, v in sorted(kinds.items())) + ")")
+    print(f"formation  {f.n} robots, {len(f.edges)} edges, leaders {list(f.leaders)}, radius {f.robot_radius:g} m")
+    print(f"mission    mode {sc.mission.mode}, scale range {list(sc.mission.scale_range)}")
+    for which in ("start", "goal"):
+        pose = sc.pose(which)
+        state = "valid" if problems[which] is None else f"INVALID: {problems[which]}"
+        print(f"{which:<10} {np.array2string(pose, precision=3)}  {state}, "
+              f"clearance {sc.checker.clearance(pose):.3f} m")
+    if any(problems.values()):
+        from formplan.errors import ScenarioError
+
+        which = next(w for w, p in problems.items() if p)
+        raise ScenarioError(f"pose in collision: {problems[which]}", f"mission.{which}")
+    return 0

@@ -1,0 +1,310 @@
+"""The world: the plant's obstacles as FCL collision objects, plus exact planar geometry.
+
+Obstacles live on the ground plane. Each becomes an FCL object extruded to a prism of height
+:attr:`World.height` centred on ``z = 0`` (boxes as ``fcl.Box``, circles as ``fcl.Cylinder``,
+convex polygons as ``fcl.Convex``), registered once in a dynamic-AABB broad-phase manager. A robot
+is an ``fcl.Sphere`` centred on ``z = 0``, so sphere-versus-prism in 3-D is exactly disc-versus-shape
+in the plane.
+
+Beside the FCL objects the world keeps every obstacle as exact planar geometry in padded numpy
+arrays (convex polygons and discs). That representation answers signed distances, nearest obstacle
+points and push-away directions for many points at once; it is what the APF steering and the
+batched edge checks use, and the tests check it against FCL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+
+from formplan.errors import ScenarioError
+
+#: Height [m] of the prisms obstacles are extruded to; robots are spheres centred on z = 0.
+EXTRUSION_HEIGHT = 4.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle in the plane.
+
+    Parameters
+    ----------
+    kind:
+        ``"box"``, ``"circle"`` or ``"polygon"``.
+    name:
+        A name for messages (``"obstacles[3]"`` when the scenario gives none).
+    vertices:
+        ``(m, 2)`` counter-clockwise vertices [m] of a box or convex polygon; empty for a circle.
+    center:
+        ``(2,)`` centre [m] (box centre, circle centre, polygon centroid).
+    radius:
+        Circle radius [m]; 0 for polygons.
+    """
+
+    kind: str
+    name: str
+    vertices: np.ndarray
+    center: np.ndarray
+    radius: float = 0.0
+
+    @staticmethod
+    def box(center, size, angle: float = 0.0, name: str = "box") -> "Obstacle":
+        """A rectangle of ``size = (width, height)`` [m] centred at ``center``, rotated by ``angle`` [rad]."""
+        c = np.asarray(center, float)
+        w, h = (float(v) for v in size)
+        local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2.0
+        ca, sa = np.cos(angle), np.sin(angle)
+        rot = np.array([[ca, -sa], [sa, ca]])
+        return Obstacle("box", name, local @ rot.T + c, c, 0.0)
+
+    @staticmethod
+    def circle(center, radius: float, name: str = "circle") -> "Obstacle":
+        """A disc of ``radius`` [m] centred at ``center``."""
+        return Obstacle("circle", name, np.zeros((0, 2)), np.asarray(center, float), float(radius))
+
+    @staticmethod
+    def polygon(points, name: str = "polygon") -> "Obstacle":
+        """A convex polygon through ``points`` ``(m, 2)``; orientation is made counter-clockwise.
+
+        Raises
+        ------
+        ScenarioError
+            When the points are fewer than 3, degenerate, or not convex.
+        """
+        v = np.asarray(points, float)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
+            raise ScenarioError("a polygon needs at least 3 points [x, y]", name)
+        area2 = np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
+        if abs(area2) < 1e-12:
+            raise ScenarioError("polygon has zero area", name)
+        if area2 < 0:
+            v = v[::-1]
+        e = np.roll(v, -1, axis=0) - v
+        cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+        if np.any(cross < -1e-9 * max(1.0, float(np.max(np.abs(v))) ** 2)):
+            raise ScenarioError("polygon is not convex (split it into convex pieces)", name)
+        return Obstacle("polygon", name, v, v.mean(axis=0), 0.0)
+
+
+@dataclass(frozen=True)
+class Nearest:
+    """Nearest-obstacle answer for ``k`` query points.
+
+    Attributes
+    ----------
+    distance:
+        ``(k,)`` signed distance [m] from each point to the nearest obstacle (negative inside).
+    point:
+        ``(k, 2)`` nearest point on that obstacle's boundary [m].
+    direction:
+        ``(k, 2)`` unit vector pointing away from the obstacle (the way to move to gain clearance).
+    obstacle:
+        ``(k,)`` index of the nearest obstacle in :attr:`World.obstacles` (-1 when there are none).
+    """
+
+    distance: np.ndarray
+    point: np.ndarray
+    direction: np.ndarray
+    obstacle: np.ndarray
+
+
+@dataclass
+class World:
+    """Map bounds and obstacles, as FCL objects and as exact planar geometry (built once).
+
+    Parameters
+    ----------
+    bounds:
+        ``(2, 2)`` array ``[[xmin, xmax], [ymin, ymax]]`` [m].
+    obstacles:
+        The obstacles.
+    """
+
+    bounds: np.ndarray
+    obstacles: list[Obstacle]
+    height: float = EXTRUSION_HEIGHT
+    manager: fcl.DynamicAABBTreeCollisionManager = field(init=False, repr=False)
+    fcl_objects: list[fcl.CollisionObject] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.bounds = np.asarray(self.bounds, float).reshape(2, 2)
+        self._geoms = [self._geometry(o) for o in self.obstacles]
+        self.fcl_objects = [fcl.CollisionObject(g, tf) for g, tf in self._geoms]
+        self._index = {id(g): i for i, (g, _) in enumerate(self._geoms)}
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        if self.fcl_objects:
+            self.manager.registerObjects(self.fcl_objects)
+        self.manager.setup()
+        self.border = self._border_manager()
+        self._pack()
+
+    # ----------------------------------------------------------------------------- construction
+    def _geometry(self, o: Obstacle) -> tuple[fcl.CollisionGeometry, fcl.Transform]:
+        h = self.height
+        if o.kind == "circle":
+            return fcl.Cylinder(o.radius, h), fcl.Transform(np.r_[o.center, 0.0])
+        if o.kind == "box":
+            v = o.vertices
+            w = np.linalg.norm(v[1] - v[0])
+            hh = np.linalg.norm(v[2] - v[1])
+            ang = np.arctan2(v[1, 1] - v[0, 1], v[1, 0] - v[0, 0])
+            ca, sa = np.cos(ang), np.sin(ang)
+            rot = np.array([[ca, -sa, 0.0], [sa, ca, 0.0], [0.0, 0.0, 1.0]])
+            return fcl.Box(w, hh, h), fcl.Transform(rot, np.r_[o.center, 0.0])
+        v = o.vertices
+        m = len(v)
+        verts = np.vstack([np.c_[v, np.full(m, -h / 2)], np.c_[v, np.full(m, h / 2)]])
+        faces = [m, *range(m - 1, -1, -1), m, *range(m, 2 * m)]  # bottom (outward -z), top (+z)
+        for i in range(m):
+            j = (i + 1) % m
+            faces += [4, i, j, m + j, m + i]
+        return fcl.Convex(verts, m + 2, np.asarray(faces, dtype=np.int32)), fcl.Transform()
+
+    def _border_manager(self) -> fcl.DynamicAABBTreeCollisionManager:
+        """Four thick slabs just outside the map, so FCL alone can tell a robot left the map."""
+        (x0, x1), (y0, y1) = self.bounds
+        t = 10.0 * float(max(x1 - x0, y1 - y0))  # thicker than anything a pose can reach outside
+        w, h = x1 - x0 + 2 * t, y1 - y0 + 2 * t
+        slabs = [((x0 - t / 2, (y0 + y1) / 2), (t, h)), ((x1 + t / 2, (y0 + y1) / 2), (t, h)),
+                 (((x0 + x1) / 2, y0 - t / 2), (w, t)), (((x0 + x1) / 2, y1 + t / 2), (w, t))]
+        self._border_objects = [fcl.CollisionObject(fcl.Box(sx, sy, self.height), fcl.Transform(np.array([cx, cy, 0.0])))
+                                for (cx, cy), (sx, sy) in slabs]
+        m = fcl.DynamicAABBTreeCollisionManager()
+        m.registerObjects(self._border_objects)
+        m.setup()
+        return m
+
+    def _pack(self) -> None:
+        polys = [o.vertices for o in self.obstacles if o.kind != "circle"]
+        self._poly_ids = np.array([i for i, o in enumerate(self.obstacles) if o.kind != "circle"], dtype=np.int64)
+        self._circ_ids = np.array([i for i, o in enumerate(self.obstacles) if o.kind == "circle"], dtype=np.int64)
+        mmax = max((len(p) for p in polys), default=3)
+        packed = np.zeros((len(polys), mmax, 2))
+        for k, p in enumerate(polys):  # pad by repeating the last vertex: a zero-length edge
+            packed[k, : len(p)] = p
+            packed[k, len(p):] = p[-1]
+        self._poly_a = packed                                   # (P, M, 2) edge starts
+        self._poly_e = np.roll(packed, -1, axis=1) - packed     # (P, M, 2) edge vectors
+        # the closing edge of a padded polygon goes from its last real vertex back to vertex 0
+        for k, p in enumerate(polys):
+            self._poly_e[k, len(p) - 1] = p[0] - p[-1]
+            self._poly_e[k, len(p):] = 0.0
+        self._poly_ee = np.maximum(np.einsum("pmi,pmi->pm", self._poly_e, self._poly_e), 1e-300)
+        self._circ = np.array([[*o.center, o.radius] for o in self.obstacles if o.kind == "circle"]).reshape(-1, 3)
+        # bounding circle of each polygon: the cheap lower bound that prefilters exact distances
+        self._poly_c = np.array([p.mean(axis=0) for p in polys]).reshape(-1, 2)
+        self._poly_r = np.array([np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)) for p in polys])
+
+    # ----------------------------------------------------------------------------- queries
+    @property
+    def size(self) -> np.ndarray:
+        """``(2,)`` width and height of the map [m]."""
+        return self.bounds[:, 1] - self.bounds[:, 0]
+
+    def inside_bounds(self, points: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:
+        """``(k,)`` True where a disc of radius ``margin`` at each point lies inside the map."""
+        p = np.asarray(points, float).reshape(-1, 2)
+        lo = self.bounds[:, 0] + np.reshape(margin, (-1, 1))
+        hi = self.bounds[:, 1] - np.reshape(margin, (-1, 1))
+        return np.all((p >= lo) & (p <= hi), axis=1)
+
+    def nearest(self, points: np.ndarray) -> Nearest:
+        """Exact signed distance, nearest point and push-away direction for ``points`` ``(k, 2)``.
+
+        Vectorised over points and obstacles: ``O(k · (P·M + C))`` for ``P`` polygons of up to ``M``
+        vertices and ``C`` discs.
+        """
+        p = np.asarray(points, float).reshape(-1, 2)
+        k = len(p)
+        best_d = np.full(k, np.inf)
+        best_q = np.zeros((k, 2))
+        best_dir = np.tile([1.0, 0.0], (k, 1))
+        best_i = np.full(k, -1, dtype=np.int64)
+        if len(self._poly_ids):
+            rel = p[:, None, None, :] - self._poly_a[None]                          # (k, P, M, 2)
+            t = np.clip(np.einsum("kpmi,pmi->kpm", rel, self._poly_e) / self._poly_ee, 0.0, 1.0)
+            q = self._poly_a[None] + t[..., None] * self._poly_e[None]              # (k, P, M, 2)
+            dist2 = np.sum((p[:, None, None, :] - q) ** 2, axis=-1)                 # (k, P, M)
+            m = np.argmin(dist2, axis=2)                                            # (k, P)
+            ed = np.sqrt(np.take_along_axis(dist2, m[..., None], axis=2)[..., 0])   # (k, P)
+            cross = self._poly_e[None, ..., 0] * rel[..., 1] - self._poly_e[None, ..., 1] * rel[..., 0]
+            inside = np.all(cross >= 0.0, axis=2)                                   # (k, P)
+            sd = np.where(inside, -ed, ed)
+            j = np.argmin(sd, axis=1)                                               # (k,)
+            rows = np.arange(k)
+            qj = q[rows, j, m[rows, j]]
+            dj = sd[rows, j]
+            vec = p - qj
+            norm = np.linalg.norm(vec, axis=1)
+            sign = np.where(inside[rows, j], -1.0, 1.0)[:, None]
+            dirj = np.where(norm[:, None] > 1e-12, sign * vec / np.maximum(norm, 1e-300)[:, None],
+                            self._outward_normal(j, m[rows, j]))
+            best_d, best_q, best_dir, best_i = dj, qj, dirj, self._poly_ids[j]
+        if len(self._circ_ids):
+            vec = p[:, None, :] - self._circ[None, :, :2]                           # (k, C, 2)
+            norm = np.linalg.norm(vec, axis=2)
+            sd = norm - self._circ[None, :, 2]
+            j = np.argmin(sd, axis=1)
+            rows = np.arange(k)
+            dj = sd[rows, j]
+            u = np.where(norm[rows, j, None] > 1e-12, vec[rows, j] / np.maximum(norm[rows, j], 1e-300)[:, None],
+                         np.array([1.0, 0.0]))
+            qj = self._circ[j, :2] + u * self._circ[j, 2:3]
+            take = dj < best_d
+            best_d = np.where(take, dj, best_d)
+            best_q = np.where(take[:, None], qj, best_q)
+            best_dir = np.where(take[:, None], u, best_dir)
+            best_i = np.where(take, self._circ_ids[j], best_i)
+        return Nearest(best_d, best_q, best_dir, best_i)
+
+    def _outward_normal(self, poly: np.ndarray, edge: np.ndarray) -> np.ndarray:
+        e = self._poly_e[poly, edge]
+        n = np.c_[e[:, 1], -e[:, 0]]  # CCW polygon: right-hand normal points out
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+    def signed_distance(self, points: np.ndarray, cutoff: float = np.inf) -> np.ndarray:
+        """``(k,)`` signed distance [m] from each point to the nearest obstacle (inf if none).
+
+        Exact wherever the result is below ``cutoff``. Beyond it the value may be a lower bound
+        (the distance to a polygon's bounding circle), which is all a collision test with a disc of
+        radius below ``cutoff`` needs: such tests skip the exact work for far obstacles.
+        """
+        p = np.asarray(points, float).reshape(-1, 2)
+        out = np.full(len(p), np.inf)
+        if len(self._poly_ids):
+            d = np.linalg.norm(p[:, None, :] - self._poly_c[None], axis=2) - self._poly_r[None]  # (k, P)
+            ki, pi = np.nonzero(d < cutoff)
+            if len(ki):
+                rel = p[ki, None, :] - self._poly_a[pi]                                      # (K, M, 2)
+                e = self._poly_e[pi]
+                t = np.clip(np.einsum("kmi,kmi->km", rel, e) / self._poly_ee[pi], 0.0, 1.0)
+                dist = np.sqrt(np.min(np.sum((rel - t[..., None] * e) ** 2, axis=2), axis=1))
+                inside = np.all(e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0] >= 0.0, axis=1)
+                d[ki, pi] = np.where(inside, -dist, dist)
+            out = np.min(d, axis=1)
+        if len(self._circ_ids):
+            dc = np.linalg.norm(p[:, None, :] - self._circ[None, :, :2], axis=2) - self._circ[None, :, 2]
+            out = np.minimum(out, np.min(dc, axis=1))
+        return out
+
+    def collides_disc(self, center, radius: float) -> int:
+        """FCL answer: index of an obstacle a disc (sphere) of ``radius`` at ``center`` hits, or -1."""
+        obj = fcl.CollisionObject(fcl.Sphere(float(radius)), fcl.Transform(np.r_[np.asarray(center, float), 0.0]))
+        data = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=1, enable_contact=True))
+        self.manager.collide(obj, data, fcl.defaultCollisionCallback)
+        if not data.result.is_collision:
+            return -1
+        c = data.result.contacts[0]
+        for g in (c.o1, c.o2):
+            if id(g) in self._index:
+                return self._index[id(g)]
+        return -2  # collided with something FCL did not tell apart
+
+    def fcl_distance(self, center, radius: float = 0.0) -> float:
+        """FCL answer: distance [m] from a sphere at ``center`` to the nearest obstacle (0 when touching)."""
+        obj = fcl.CollisionObject(fcl.Sphere(max(float(radius), 1e-9)), fcl.Transform(np.r_[np.asarray(center, float), 0.0]))
+        data = fcl.DistanceData(request=fcl.DistanceRequest(enable_nearest_points=False))
+        self.manager.distance(obj, data, fcl.defaultDistanceCallback)
+        return float(data.result.min_distance)
