@@ -15,8 +15,8 @@ map:
     - {type: box, name: auxiliary-building, center: [28, 78], size: [20, 10], angle: 0.5}
     - {type: polygon, name: spent-fuel-building, points: [[62, 72], [74, 70], [80, 80], [70, 88], [60, 82]]}
     - {type: circle, name: coolant-tank-b, center: [86, 62], radius: 3}
-    - {type: box, name: wall-west, center: [29.3, 50], size: [58.6, 4]}
-    - {type: box, name: wall-east, center: [81.0, 50], size: [38.0, 4]}
+    - {type: box, name: wall-west, center: [28.8, 50], size: [59.6, 4]}
+    - {type: box, name: wall-east, center: [81.5, 50], size: [39.0, 4]}
     - {type: circle, name: leaking-tank, center: [95, 95], radius: 1.0}
 formation:
   # Zhao (2018)'s 7-agent nominal shape and graph; robots 0-2 are the leaders.
