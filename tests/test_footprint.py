@@ -1,0 +1,130 @@
+"""The formation footprint checker: placement (eq. 4), validity, clearance, motions, batches."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from formplan.footprint import FootprintChecker, PointChecker, interpolate_poses, pose_matrix
+from formplan.formation import Formation, zhao_seven_agent
+from formplan.scenario import load_scenario
+from formplan.world import Obstacle, World
+
+
+def square_formation(radius=0.25):
+    r = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    return Formation(r=r, edges=[(0, 1), (1, 2), (2, 3), (3, 0), (0, 2)], leaders=(0, 1, 2), robot_radius=radius)
+
+
+def test_positions_follow_eq4():
+    f = square_formation()
+    ch = FootprintChecker(World(np.array([[-10, 10], [-10, 10]]), []), f)
+    pose = np.array([2.0, -1.0, math.pi / 2, 2.0, 0.5])
+    a, b = pose_matrix(pose)
+    np.testing.assert_allclose(a, [[0, -0.5], [2, 0]], atol=1e-15)
+    expected = f.r_centered @ a.T + b
+    np.testing.assert_allclose(ch.positions(pose), expected)
+    np.testing.assert_allclose(ch.positions(pose)[0], [2 - 0.5, -1 + 2])
+    np.testing.assert_allclose(ch.positions_batch(np.stack([pose, pose]))[1], expected)
+
+
+def test_robot_touching_box_edge():
+    f = square_formation(radius=0.25)
+    w = World(np.array([[-10, 10], [-10, 10]]), [Obstacle.box([3.0, 0.0], [2.0, 10.0], 0.0, "wall")])  # x >= 2
+    ch = FootprintChecker(w, f, margin=0.0)
+    # rightmost robots at x = 1 + 0.25 = 1.25 when the centre is at x = 0: clearance 0.75
+    assert ch.clearance(np.array([0.0, 0.0, 0.0, 1.0])) == pytest.approx(0.75)
+    touching = np.array([0.75 - 1e-9, 0.0, 0.0, 1.0])
+    assert ch.is_valid(touching) and ch.is_valid_batch(touching[None])[0]
+    hit = np.array([0.75 + 1e-6, 0.0, 0.0, 1.0])
+    assert not ch.is_valid(hit) and not ch.is_valid_batch(hit[None])[0]
+    c = ch.clearance_details(np.array([0.0, 0.0, 0.0, 1.0]))
+    assert c.robot in (0, 3) and c.obstacle == 0
+    np.testing.assert_allclose(c.direction, [-1, 0])
+    # rotating by 45 degrees brings a corner robot to x = sqrt(2)
+    assert ch.clearance(np.array([0.0, 0.0, math.pi / 4, 1.0])) == pytest.approx(2 - math.sqrt(2) - 0.25)
+
+
+def test_scaling_down_makes_robots_collide():
+    f = square_formation(radius=0.25)            # closest pair 2 m apart at scale 1
+    ch = FootprintChecker(World(np.array([[-10, 10], [-10, 10]]), []), f, margin=0.1)
+    assert ch.is_valid(np.array([0, 0, 0, 0.31]))        # 0.62 >= 0.6
+    assert not ch.is_valid(np.array([0, 0, 0, 0.29]))    # 0.58 < 0.6
+    assert not ch.is_valid(np.array([0, 0, 0, 1.0, 0.29]))  # squeezed in y only
+    np.testing.assert_allclose(ch.min_robot_distance(np.array([[0, 0, 1.0, 1.0, 0.3]])), [0.6])
+
+
+def test_leaving_the_map_is_invalid():
+    f = square_formation(radius=0.25)
+    ch = FootprintChecker(World(np.array([[0, 10], [0, 10]]), []), f)
+    assert ch.is_valid(np.array([1.26, 5, 0, 1]))
+    assert not ch.is_valid(np.array([1.2, 5, 0, 1]))
+    assert not ch.is_valid_batch(np.array([[1.2, 5, 0, 1]]))[0]
+
+
+def test_motion_resolution_and_interpolation():
+    f = square_formation()
+    ch = FootprintChecker(World(np.array([[-10, 10], [-10, 10]]), []), f)
+    a = np.array([0.0, 0.0, 3.0, 1.0])
+    b = np.array([1.0, 0.0, -3.0, 1.2])
+    states = ch.motion_states(a, b)
+    # heading goes the short way round through pi
+    assert np.all(np.abs(states[:, 2]) >= 3.0 - 1e-12)
+    steps = np.linalg.norm(np.diff(ch.positions_batch(states), axis=0), axis=2)
+    assert steps.max() <= ch.resolution + 1e-12
+    np.testing.assert_allclose(interpolate_poses(a, b, np.array([0.0, 1.0]))[1, 2], -3.0)
+
+
+def test_motion_through_a_wall_is_invalid_even_if_ends_are_free():
+    f = square_formation()
+    w = World(np.array([[-10, 10], [-10, 10]]), [Obstacle.box([0.0, 0.0], [0.2, 20.0], 0.0, "thin-wall")])
+    ch = FootprintChecker(w, f)
+    a, b = np.array([-4.0, 0, 0, 1]), np.array([4.0, 0, 0, 1])
+    assert ch.is_valid(a) and ch.is_valid(b)
+    assert not ch.motion_valid(a, b)
+
+
+def test_paper_plant_passage_needs_scaling():
+    sc = load_scenario("paper-plant")
+    ch = sc.checker
+    in_gap = np.array([60.3, 50.0, math.pi / 2, 1.0])
+    assert not ch.is_valid(in_gap)
+    assert ch.is_valid(in_gap * [1, 1, 1, 0.5])
+    assert ch.clearance(in_gap * [1, 1, 1, 0.5]) == pytest.approx((3.4 - 2.0 - 0.6) / 2)
+
+
+@given(st.lists(st.tuples(st.floats(-1, 101), st.floats(-1, 101), st.floats(-math.pi, math.pi),
+                          st.floats(0.4, 1.2)), min_size=1, max_size=40))
+def test_fcl_and_numpy_agree_on_random_poses(poses):
+    sc = load_scenario("paper-plant")
+    q = np.array(poses)
+    fcl_answers = np.array([sc.checker.is_valid(p) for p in q])
+    batch = sc.checker.is_valid_batch(q)
+    clear = sc.checker.clearance_batch(q)
+    decided = np.abs(clear) > 1e-6  # poses exactly touching may go either way
+    assert np.array_equal(fcl_answers[decided], batch[decided])
+
+
+def test_point_checker_protocol():
+    w = World(np.array([[0, 10], [0, 10]]), [Obstacle.circle([5, 5], 1.0, "c")])
+    ch = PointChecker(w, radius=0.5)
+    assert ch.is_valid(np.array([5.0, 6.6])) and not ch.is_valid(np.array([5.0, 6.4]))
+    assert not ch.is_valid(np.array([0.4, 2.0]))
+    assert not ch.motion_valid(np.array([2.0, 5.0]), np.array([8.0, 5.0]))
+    d, u = ch.clearance_and_direction(np.array([5.0, 8.0]))
+    assert d == pytest.approx(1.5) and np.allclose(u, [0, 1])
+
+
+@pytest.mark.parametrize("n", [7, 50])
+def test_many_robots_batch_matches_single(n):
+    rng = np.random.default_rng(n)
+    base = zhao_seven_agent()
+    r = rng.uniform(-10, 10, (n, 2)) if n > 7 else base.r
+    f = Formation(r=r, edges=[(0, 1), (1, 2), (0, 2)], leaders=(0, 1, 2), robot_radius=0.05)
+    w = World(np.array([[-50, 50], [-50, 50]]), [Obstacle.circle([0, 0], 3.0, "c"), Obstacle.box([20, 0], [4, 30], 0.3, "b")])
+    ch = FootprintChecker(w, f, margin=0.0)
+    q = np.c_[rng.uniform(-30, 30, (50, 2)), rng.uniform(-3, 3, 50), rng.uniform(0.5, 1.5, 50)]
+    single = np.array([ch.is_valid(p) for p in q])
+    assert np.array_equal(single, ch.is_valid_batch(q))
