@@ -141,9 +141,11 @@ class FootprintChecker:
     def min_robot_distance(self, poses: np.ndarray) -> np.ndarray:
         """``(k,)`` smallest centre distance [m] between two robots at each pose (rotation-invariant)."""
         q = np.atleast_2d(np.asarray(poses, float))
-        sy = q[:, 4] if q.shape[1] > 4 else q[:, 3]
         if len(self._dx2) == 0:
             return np.full(len(q), np.inf)
+        if q.shape[1] <= 4:  # uniform scale: the closest pair stays the closest
+            return q[:, 3] * self._dmin
+        sy = q[:, 4]
         return np.sqrt(np.min(q[:, 3, None] ** 2 * self._dx2 + sy[:, None] ** 2 * self._dy2, axis=1))
 
     # ------------------------------------------------------------------------------- validity
@@ -178,9 +180,10 @@ class FootprintChecker:
         p = self.positions_batch(q)                                   # (k, n, 2)
         ok = self.min_robot_distance(q) >= self._min_sep
         ok &= np.all((p >= self._lo) & (p <= self._hi), axis=(1, 2))
-        if self.world.obstacles:
-            sd = self.world.signed_distance(p.reshape(-1, 2), cutoff=self.radius + 1e-9).reshape(p.shape[:2])
-            ok &= np.min(sd, axis=1) > self.radius
+        if self.world.obstacles and ok.any():
+            live = np.flatnonzero(ok)                                  # only poses still in question
+            sd = self.world.signed_distance(p[live].reshape(-1, 2), cutoff=self.radius + 1e-9)
+            ok[live] = np.min(sd.reshape(len(live), -1), axis=1) > self.radius
         return ok
 
     def motion_states(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -225,3 +225,15 @@ def test_random_text_files(tmp_path_factory, text):
         load_scenario(p)
     except ScenarioError as exc:
         assert "\n" not in str(exc)
+
+
+def test_docs_example_is_the_shipped_test_scenario():
+    """The complete example in docs/scenarios.md loads, and stays identical to tests/data/two-rooms.yaml."""
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "scenarios.md").read_text()
+    example = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    assert example == (root / "tests" / "data" / "two-rooms.yaml").read_text()
+    sc = scenario_from_dict(yaml.safe_load(example))
+    assert sc.name == "two-rooms" and len(sc.world.obstacles) == 4
+    assert not sc.checker.is_valid(np.array([20.0, 10.0, 0.0, 0.5]))   # 2.6 m wide in a 2.4 m door
+    assert sc.checker.is_valid(np.array([20.0, 10.0, 0.0, 0.4]))
