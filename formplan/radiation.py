@@ -1,0 +1,666 @@
+"""Radiation: point sources, Poisson detectors, dose rates and a live source estimate.
+
+The count model
+---------------
+A point source of strength ``S`` [Bq, photons/s] at ``s`` seen by a detector at ``p`` gives the
+expected count rate (DESIGN.md, "Radiation")
+
+.. math::  \\lambda(p) = \\sum_k \\frac{S_k \\eta}{4 \\pi d_k^2} e^{-\\mu d_k} + B, \\qquad
+           d_k = \\max(\\lVert p - s_k \\rVert, r_d)
+
+with ``eta`` the detector efficiency [m², effective area times intrinsic efficiency], ``mu`` the air
+attenuation [1/m] (0.0100 for the 662 keV line of Cs-137), ``B`` the background [counts/s] and
+``r_d`` the detector's own radius: a detector never sits closer to a source than its own size.
+Counts in a step of ``dt`` are Poisson with mean ``lambda dt``, drawn from a seeded
+:class:`numpy.random.Generator`. Obstacles do not shield (the paper's field has no shielding either).
+
+Dose-rate calibration (MR-10-J)
+-------------------------------
+The paper's robots carry an MR-10-J radiation module and display a dose rate. We convert linearly,
+``H = k * n / dt`` [µSv/h] with ``k = dose_per_count`` [µSv/h per count/s]. The defaults
+``eta = 1e-4 m²`` and ``k = 0.01 µSv/h per cps`` make the modelled dose rate ``k S eta / (4 pi d²)`` =
+0.080 µSv/h per MBq at 1 m, the air-kerma rate constant of Cs-137 (about 0.08 µGy m² / (MBq h),
+0.33 R m² / (Ci h)), so a 1 GBq leak reads ~80 µSv/h at 1 m, the order a Geiger module of the
+MR-10-J class is built for. The module's datasheet is not in the reference; ``k`` is a scenario
+parameter (``radiation.dose_per_count``). Readings above :attr:`DetectorSpec.max_dose_rate` (the
+module's range) are out of range: :meth:`Detectors.read` flags them as saturated and
+:func:`check_readings` rejects malformed readings with a :class:`RadiationError`.
+
+Live source estimate
+--------------------
+:class:`SourceEstimator` is the maximum-likelihood estimate of one source's position and strength
+from every robot's counts so far (background known). The Poisson log-likelihood of counts ``c_j``
+with exposures ``t_j`` at positions ``p_j`` is ``L = sum_j c_j log(lambda_j t_j) - lambda_j t_j``.
+
+1. *Data.* Each robot's counts are binned over ``bin_time`` (0.25 s): summed counts, summed
+   exposure, mean position. At 1 m/s a bin spans 0.25 m, small against the distances that carry
+   information.
+2. *Grid search* (every ``grid_interval`` s, or when the local optimum lost): for a fixed position
+   the log-likelihood is concave in ``S``, so it is profiled out with a vectorised Newton solve at
+   every cell of a ``grid_step`` grid over the map (coarser data blocks of ``grid_bin_time``).
+3. *Local refinement* (every ``update_interval`` s): Fisher scoring (Newton's method with the
+   expected information in place of the Hessian, step halving, box bounds) on ``(x, y, log S)``
+   with the exact gradient, from the previous estimate and the grid's best cell; the better one
+   is kept. Scoring converges in a handful of iterations where a quasi-Newton method needed
+   hundreds of likelihood evaluations (measured: 50 ms vs ~1 ms per update at 5000 bins).
+4. *Uncertainty*: the inverse of the Fisher information ``I = sum_j t_j grad(lambda_j) grad(lambda_j)^T
+   / lambda_j`` at the estimate (Cramér-Rao), reported as the (3, 3) covariance of (x, y, S) and
+   the position standard deviation ``sqrt(lambda_max(Cov_xy))``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formplan.errors import FormplanError, ScenarioError
+
+__all__ = [
+    "RadiationError",
+    "PointSource",
+    "RadiationField",
+    "DetectorSpec",
+    "Detectors",
+    "Reading",
+    "EstimatorSettings",
+    "SourceEstimate",
+    "SourceEstimator",
+    "check_readings",
+    "check_sources",
+    "field_from_scenario",
+]
+
+_FOUR_PI = 4.0 * math.pi
+
+
+class RadiationError(FormplanError, ValueError):
+    """Radiation settings or detector readings that cannot be used (negative, non-finite, out of range)."""
+
+
+def _positive(name: str, v: float, allow_zero: bool = False) -> float:
+    v = float(v)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise RadiationError(f"{name}: must be {'>= 0' if allow_zero else 'positive'} and finite, got {v}")
+    return v
+
+
+@dataclass(frozen=True)
+class PointSource:
+    """A point source.
+
+    Parameters
+    ----------
+    position:
+        ``(2,)`` source position [m].
+    strength:
+        ``S`` [Bq] (photons per second), positive.
+    """
+
+    position: np.ndarray
+    strength: float
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.position, float).reshape(-1)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise RadiationError(f"source position: expected two finite numbers, got {self.position!r}")
+        p.setflags(write=False)
+        object.__setattr__(self, "position", p)
+        object.__setattr__(self, "strength", _positive("source strength", self.strength))
+
+
+@dataclass(frozen=True)
+class RadiationField:
+    """Point sources in air seen by detectors of one kind: the expected count rate model.
+
+    Parameters
+    ----------
+    sources:
+        The point sources (may be empty: background only).
+    efficiency:
+        ``eta`` [m²], detector effective area times intrinsic efficiency.
+    attenuation:
+        ``mu`` [1/m], air attenuation (0.0100 for 662 keV).
+    background:
+        ``B`` [counts/s] added to every detector.
+    detector_radius:
+        ``r_d`` [m]; the smallest distance the model uses.
+    """
+
+    sources: tuple[PointSource, ...] = ()
+    efficiency: float = 1.0e-4
+    attenuation: float = 0.0100
+    background: float = 0.5
+    detector_radius: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sources", tuple(self.sources))
+        object.__setattr__(self, "efficiency", _positive("efficiency", self.efficiency))
+        object.__setattr__(self, "attenuation", _positive("attenuation", self.attenuation, allow_zero=True))
+        object.__setattr__(self, "background", _positive("background", self.background, allow_zero=True))
+        object.__setattr__(self, "detector_radius", _positive("detector_radius", self.detector_radius))
+
+    @property
+    def positions(self) -> np.ndarray:
+        """``(k, 2)`` source positions [m]."""
+        return np.array([s.position for s in self.sources]).reshape(-1, 2)
+
+    @property
+    def strengths(self) -> np.ndarray:
+        """``(k,)`` source strengths [Bq]."""
+        return np.array([s.strength for s in self.sources], float)
+
+    def geometry(self, d: np.ndarray) -> np.ndarray:
+        """Counts per second per becquerel at distance ``d`` [m]: ``eta exp(-mu d) / (4 pi d²)``, ``d >= r_d``."""
+        d = np.maximum(d, self.detector_radius)
+        return self.efficiency * np.exp(-self.attenuation * d) / (_FOUR_PI * d * d)
+
+    def rate(self, points: np.ndarray) -> np.ndarray:
+        """Expected count rate ``lambda`` [counts/s] at detector positions.
+
+        Parameters
+        ----------
+        points:
+            ``(..., 2)`` detector positions [m].
+
+        Returns
+        -------
+        ``(...,)`` expected counts per second, background included.
+        """
+        p = np.asarray(points, float)
+        out = np.full(p.shape[:-1], self.background)
+        for s in self.sources:
+            out = out + s.strength * self.geometry(np.linalg.norm(p - s.position, axis=-1))
+        return out
+
+
+@dataclass(frozen=True)
+class DetectorSpec:
+    """How a count becomes a dose rate (the MR-10-J calibration, see the module docstring).
+
+    Parameters
+    ----------
+    dose_per_count:
+        ``k`` [µSv/h per count/s].
+    max_dose_rate:
+        Top of the detector's range [µSv/h]; higher readings are flagged saturated.
+    """
+
+    dose_per_count: float = 0.01
+    max_dose_rate: float = 1.0e5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dose_per_count", _positive("dose_per_count", self.dose_per_count))
+        object.__setattr__(self, "max_dose_rate", _positive("max_dose_rate", self.max_dose_rate))
+
+    def dose_rate(self, counts: np.ndarray, dt: float) -> np.ndarray:
+        """Dose rate [µSv/h] from counts in a window of ``dt`` [s]."""
+        return self.dose_per_count * np.asarray(counts, float) / dt
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One step's readings of ``n`` detectors.
+
+    Attributes
+    ----------
+    counts:
+        ``(n,)`` Poisson counts in the step.
+    dose_rate:
+        ``(n,)`` dose rate [µSv/h] (clipped at the range's top).
+    saturated:
+        ``(n,)`` True where the true reading was above the range.
+    """
+
+    counts: np.ndarray
+    dose_rate: np.ndarray
+    saturated: np.ndarray
+
+
+class Detectors:
+    """The robots' detectors: Poisson counts from the field with one seeded generator.
+
+    Parameters
+    ----------
+    field:
+        The radiation field.
+    spec:
+        Dose calibration and range.
+    seed:
+        Seed of the :class:`numpy.random.Generator` (PCG64).
+    """
+
+    def __init__(self, field: RadiationField, spec: DetectorSpec | None = None, seed: int | None = 0) -> None:
+        self.field = field
+        self.spec = spec or DetectorSpec()
+        self.rng = np.random.default_rng(seed)
+
+    def read(self, positions: np.ndarray, dt: float) -> Reading:
+        """Draw one step's counts ``~ Poisson(lambda(p_i) dt)``.
+
+        Parameters
+        ----------
+        positions:
+            ``(n, 2)`` detector positions [m].
+        dt:
+            Counting time [s].
+        """
+        counts = self.rng.poisson(self.field.rate(positions) * dt)
+        dose = self.spec.dose_rate(counts, dt)
+        sat = dose > self.spec.max_dose_rate
+        return Reading(counts, np.minimum(dose, self.spec.max_dose_rate), sat)
+
+
+def check_readings(positions: np.ndarray, counts: np.ndarray, exposure: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate detector data before it enters the estimator.
+
+    Parameters
+    ----------
+    positions:
+        ``(m, 2)`` finite positions [m].
+    counts:
+        ``(m,)`` non-negative integer counts.
+    exposure:
+        ``(m,)`` or scalar positive counting times [s].
+
+    Returns
+    -------
+    The three arrays as float arrays of matching length.
+
+    Raises
+    ------
+    RadiationError
+        Naming the first bad reading.
+    """
+    p = np.asarray(positions, float).reshape(-1, 2)
+    c = np.asarray(counts, float).reshape(-1)
+    t = np.broadcast_to(np.asarray(exposure, float), c.shape).astype(float)
+    if len(p) != len(c):
+        raise RadiationError(f"readings: {len(p)} positions but {len(c)} counts")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        raise RadiationError(f"reading {int(np.flatnonzero(bad)[0])}: non-finite detector position")
+    bad = ~np.isfinite(c) | (c < 0) | (c != np.round(c))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise RadiationError(f"reading {i}: count {c[i]!r} out of range (expected a non-negative integer)")
+    bad = ~np.isfinite(t) | (t <= 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise RadiationError(f"reading {i}: counting time {t[i]!r} s must be positive")
+    return p, c, t
+
+
+def check_sources(field: RadiationField, world, names: list[str] | None = None, max_depth: float = 1.5,
+                  path: str = "radiation.sources") -> None:
+    """Reject sources the count model cannot describe.
+
+    The rule (documented in ``docs``/the report): a source may sit *inside* an obstacle -- DESIGN.md
+    puts the leak inside a small tank at the goal, so no detector sits on it -- but only within
+    ``max_depth`` [m] of that obstacle's surface. The model has no shielding, so a source buried
+    deep in a building (say at the centre of the 10 m reactor containment) would be seen through
+    metres of concrete as through air: that scenario is an error, not a measurement.
+
+    Raises
+    ------
+    ScenarioError
+        With the source's key path, the obstacle's name and the depth.
+    """
+    if not field.sources:
+        return
+    pos = field.positions
+    if world.obstacles:
+        near = world.nearest(pos)
+        for k in range(len(pos)):
+            depth = -float(near.distance[k])
+            if depth > max_depth:
+                name = (names or [])[int(near.obstacle[k])] if names else f"obstacles[{int(near.obstacle[k])}]"
+                raise ScenarioError(
+                    f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; the count model has no "
+                    f"shielding, so a source may sit at most {max_depth} m inside an obstacle (a leaking tank)",
+                    f"{path}[{k}].position")
+
+
+def field_from_scenario(scenario) -> tuple[RadiationField, DetectorSpec]:
+    """The field and detector calibration of a :class:`~formplan.scenario.Scenario` (sources checked)."""
+    rs = scenario.radiation
+    fld = RadiationField(tuple(PointSource(s.position, s.strength) for s in rs.sources), rs.efficiency,
+                         rs.attenuation, rs.background, rs.detector_radius)
+    check_sources(fld, scenario.world, scenario.obstacle_names)
+    return fld, DetectorSpec(rs.dose_per_count)
+
+
+# ------------------------------------------------------------------------------------- estimation
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Settings of :class:`SourceEstimator`.
+
+    Parameters
+    ----------
+    bounds:
+        ``(2, 2)`` search region ``[[xmin, xmax], [ymin, ymax]]`` [m] (the map).
+    bin_time:
+        Each robot's counts are summed over this long [s] before entering the likelihood.
+    update_interval:
+        Local refinement every this many seconds [s].
+    grid_interval:
+        Full grid search every this many seconds [s].
+    grid_step:
+        Grid spacing [m].
+    grid_bin_time:
+        Coarser binning [s] used by the grid search only.
+    min_strength:
+        Lower bound on ``S`` [Bq] (the log-parameterisation needs one).
+    """
+
+    bounds: np.ndarray
+    bin_time: float = 0.25
+    update_interval: float = 1.0
+    grid_interval: float = 15.0
+    grid_step: float = 2.5
+    grid_bin_time: float = 4.0
+    min_strength: float = 1.0
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.bounds, float)
+        if b.shape != (2, 2) or not np.all(np.isfinite(b)) or not np.all(b[:, 1] > b[:, 0]):
+            raise RadiationError(f"bounds: expected [[xmin, xmax], [ymin, ymax]], got {self.bounds!r}")
+        object.__setattr__(self, "bounds", b)
+        for k in ("bin_time", "update_interval", "grid_interval", "grid_step", "grid_bin_time", "min_strength"):
+            _positive(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
+class SourceEstimate:
+    """A maximum-likelihood source estimate.
+
+    Attributes
+    ----------
+    t:
+        Time of the estimate [s].
+    position:
+        ``(2,)`` estimated position [m].
+    strength:
+        Estimated ``S`` [Bq].
+    covariance:
+        ``(3, 3)`` Cramér-Rao covariance of (x, y, S) (inverse Fisher information); NaN when singular.
+    log_likelihood:
+        Poisson log-likelihood at the estimate (without the ``log c!`` constant).
+    counts:
+        Total counts used.
+    """
+
+    t: float
+    position: np.ndarray
+    strength: float
+    covariance: np.ndarray
+    log_likelihood: float
+    counts: float
+
+    @property
+    def position_std(self) -> float:
+        """Largest standard deviation of the position [m]: ``sqrt(lambda_max(Cov_xy))``."""
+        c = self.covariance[:2, :2]
+        if not np.all(np.isfinite(c)):
+            return float("inf")
+        return float(np.sqrt(max(np.linalg.eigvalsh(c)[-1], 0.0)))
+
+    @property
+    def strength_std(self) -> float:
+        """Standard deviation of the strength [Bq]."""
+        v = self.covariance[2, 2]
+        return float(np.sqrt(v)) if np.isfinite(v) and v >= 0 else float("inf")
+
+
+class SourceEstimator:
+    """Live maximum-likelihood estimate of one point source from all robots' counts.
+
+    The method is in the module docstring. Feed every step with :meth:`add`; call :meth:`update`
+    as often as you like: it only does work every ``update_interval`` seconds of data.
+
+    Parameters
+    ----------
+    field:
+        The count model; its efficiency, attenuation, background and detector radius are known to the
+        estimator (its sources are not used).
+    settings:
+        Search region and rates.
+    capacity:
+        Expected number of bins per robot (grown when exceeded).
+    """
+
+    def __init__(self, field: RadiationField, settings: EstimatorSettings, n_robots: int, capacity: int = 1024) -> None:
+        self.field = field
+        self.settings = settings
+        self.n = int(n_robots)
+        self._cap = max(int(capacity), 16) * self.n
+        self._pos = np.zeros((self._cap, 2))
+        self._cnt = np.zeros(self._cap)
+        self._exp = np.zeros(self._cap)
+        self._m = 0
+        # the open bin, one per robot
+        self._bin_pos = np.zeros((self.n, 2))
+        self._bin_cnt = np.zeros(self.n)
+        self._bin_t = 0.0
+        self._t = 0.0
+        self._last_update = -np.inf
+        self._last_grid = -np.inf
+        self.estimate: SourceEstimate | None = None
+        b = settings.bounds
+        gx = np.arange(b[0, 0], b[0, 1] + 1e-9, settings.grid_step)
+        gy = np.arange(b[1, 0], b[1, 1] + 1e-9, settings.grid_step)
+        self.grid = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
+
+    # ------------------------------------------------------------------ data
+    @property
+    def n_bins(self) -> int:
+        """Number of closed bins stored."""
+        return self._m
+
+    def add(self, positions: np.ndarray, counts: np.ndarray, dt: float) -> None:
+        """Add one step of all robots' counts.
+
+        Parameters
+        ----------
+        positions:
+            ``(n, 2)`` detector positions during the step [m].
+        counts:
+            ``(n,)`` counts in the step.
+        dt:
+            Step length [s].
+        """
+        self._bin_pos += positions * dt
+        self._bin_cnt += counts
+        self._bin_t += dt
+        self._t += dt
+        if self._bin_t >= self.settings.bin_time - 1e-12:
+            self._flush()
+
+    def add_readings(self, positions: np.ndarray, counts: np.ndarray, exposure: np.ndarray | float) -> None:
+        """Add already binned, validated readings (``(m, 2)``, ``(m,)``, ``(m,)``) -- e.g. logged data."""
+        p, c, t = check_readings(positions, counts, exposure)
+        self._append(p, c, t)
+
+    def _flush(self) -> None:
+        if self._bin_t <= 0:
+            return
+        self._append(self._bin_pos / self._bin_t, self._bin_cnt, np.full(self.n, self._bin_t))
+        self._bin_pos[:] = 0.0
+        self._bin_cnt[:] = 0.0
+        self._bin_t = 0.0
+
+    def _append(self, p: np.ndarray, c: np.ndarray, t: np.ndarray) -> None:
+        k = len(c)
+        if self._m + k > self._cap:
+            self._cap = 2 * (self._m + k)
+            self._pos = np.resize(self._pos, (self._cap, 2))
+            self._cnt = np.resize(self._cnt, self._cap)
+            self._exp = np.resize(self._exp, self._cap)
+        sl = slice(self._m, self._m + k)
+        self._pos[sl], self._cnt[sl], self._exp[sl] = p, c, t
+        self._m += k
+
+    def data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m, 2)`` positions, ``(m,)`` counts, ``(m,)`` exposures of the closed bins (views)."""
+        m = self._m
+        return self._pos[:m], self._cnt[:m], self._exp[:m]
+
+    # ------------------------------------------------------------------ likelihood
+    def log_likelihood(self, position: np.ndarray, strength: float) -> float:
+        """Poisson log-likelihood ``sum c log(lambda t) - lambda t`` of the data at (position, S)."""
+        p, c, t = self.data()
+        lam = t * (strength * self.field.geometry(np.linalg.norm(p - position, axis=1)) + self.field.background)
+        return float(np.sum(c * np.log(np.maximum(lam, 1e-300)) - lam))
+
+    def _nll(self, theta: np.ndarray, p, c, t) -> tuple[float, np.ndarray]:
+        """Negative log-likelihood and gradient in ``theta = (x, y, log S)``."""
+        f = self.field
+        s = math.exp(theta[2])
+        diff = p - theta[:2]
+        r = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        clamped = r < f.detector_radius
+        d = np.maximum(r, f.detector_radius)
+        g = f.efficiency * np.exp(-f.attenuation * d) / (_FOUR_PI * d * d)
+        lam = t * (s * g + f.background)
+        lam = np.maximum(lam, 1e-300)
+        w = c / lam - 1.0                                  # dL/dlam
+        # dg/dd = -g (2/d + mu); dd/dsource = -(p - s)/d (0 where clamped)
+        dg_dd = np.where(clamped, 0.0, -g * (2.0 / d + f.attenuation))
+        coef = w * t * s * dg_dd / d                       # multiplies -(diff) for d/dsource
+        # dL/dsource = sum w t s dg/dd * dd/dsource, with dd/dsource = -(diff)/d
+        grad_xy = -(coef[:, None] * diff).sum(axis=0)
+        grad_logs = np.sum(w * t * s * g)
+        ll = np.sum(c * np.log(lam) - lam)
+        return -float(ll), -np.array([grad_xy[0], grad_xy[1], grad_logs])
+
+    def _grid_search(self, p, c, t) -> tuple[np.ndarray, float]:
+        """Profile likelihood over the grid: best cell and its strength (vectorised Newton in S)."""
+        f = self.field
+        d = np.linalg.norm(self.grid[:, None, :] - p[None, :, :], axis=-1)       # (G, m)
+        a = t * f.geometry(d)                                                   # expected counts per Bq
+        bt = t * f.background
+        sa = a.sum(axis=1)
+        s = np.maximum((c.sum() - bt.sum()) / np.maximum(sa, 1e-300), self.settings.min_strength)
+        for _ in range(8):
+            lam = s[:, None] * a + bt
+            g1 = (c * a / lam).sum(axis=1) - sa
+            g2 = -(c * a * a / (lam * lam)).sum(axis=1)
+            step = g1 / np.minimum(g2, -1e-300)
+            s_new = np.maximum(s - step, 0.5 * s)                              # damped, stays positive
+            s_new = np.maximum(s_new, self.settings.min_strength)
+            if np.all(np.abs(s_new - s) <= 1e-6 * s):
+                s = s_new
+                break
+            s = s_new
+        lam = s[:, None] * a + bt
+        ll = (c * np.log(lam) - lam).sum(axis=1)
+        k = int(np.argmax(ll))
+        return self.grid[k].copy(), float(s[k])
+
+    def _binned(self, p, c, t, factor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Merge ``factor`` consecutive bins of each robot (bins are stored robot-interleaved)."""
+        if factor <= 1:
+            return p, c, t
+        n = self.n
+        rows = (len(c) // n // factor) * factor
+        if rows == 0:
+            return p, c, t
+        k = rows * n
+        tt = t[:k].reshape(rows // factor, factor, n)
+        pp = (p[:k] * t[:k, None]).reshape(rows // factor, factor, n, 2).sum(axis=1) / tt.sum(axis=1)[..., None]
+        cc = c[:k].reshape(rows // factor, factor, n).sum(axis=1)
+        p2 = np.concatenate([pp.reshape(-1, 2), p[k:]])
+        return p2, np.concatenate([cc.reshape(-1), c[k:]]), np.concatenate([tt.sum(axis=1).reshape(-1), t[k:]])
+
+    def fisher(self, position: np.ndarray, strength: float, p: np.ndarray | None = None,
+               t: np.ndarray | None = None) -> np.ndarray:
+        """``(3, 3)`` Fisher information of (x, y, S) at the given source (all data, or ``p``, ``t``)."""
+        f = self.field
+        if p is None:
+            p, _, t = self.data()
+        diff = p - position
+        r = np.linalg.norm(diff, axis=1)
+        clamped = r < f.detector_radius
+        d = np.maximum(r, f.detector_radius)
+        g = f.geometry(d)
+        lam = strength * g + f.background
+        dg_dd = np.where(clamped, 0.0, -g * (2.0 / d + f.attenuation))
+        jac = np.column_stack([-(strength * dg_dd / d)[:, None] * diff, g])     # d lambda / d(x, y, S)
+        return (jac * (t / lam)[:, None]).T @ jac
+
+    def _refine(self, x0: np.ndarray, p, c, t, iters: int = 30) -> tuple[np.ndarray, float]:
+        """Fisher scoring on ``theta = (x, y, log S)`` from ``x0`` with step halving; returns (theta, nll)."""
+        b = self.settings.bounds
+        lo = np.array([b[0, 0], b[1, 0], math.log(self.settings.min_strength)])
+        hi = np.array([b[0, 1], b[1, 1], math.log(1e20)])
+        th = np.clip(np.asarray(x0, float), lo, hi)
+        f, g = self._nll(th, p, c, t)
+        for _ in range(iters):
+            s = math.exp(th[2])
+            info = self.fisher(th[:2], s, p, t)
+            jac = np.diag([1.0, 1.0, s])                       # chain rule to log S
+            h = jac @ info @ jac + 1e-9 * np.eye(3)
+            try:
+                step = -np.linalg.solve(h, g)
+            except np.linalg.LinAlgError:
+                step = -g / max(np.abs(g).max(), 1.0)
+            alpha, moved = 1.0, False
+            for _ in range(20):
+                cand = np.clip(th + alpha * step, lo, hi)
+                fc, gc = self._nll(cand, p, c, t)
+                if fc <= f - 1e-4 * alpha * max(-(g @ step), 0.0):
+                    moved = True
+                    break
+                alpha *= 0.5
+            if not moved:
+                break
+            done = f - fc < 1e-9 * max(1.0, abs(f)) and np.all(np.abs(cand - th) < 1e-7 * (1 + np.abs(th)))
+            th, f, g = cand, fc, gc
+            if done:
+                break
+        return th, f
+
+    def solve(self, t_now: float | None = None, grid: bool = True) -> SourceEstimate | None:
+        """Estimate now from all data (grid search when ``grid``, then local refinement)."""
+        p, c, t = self.data()
+        if len(c) == 0 or c.sum() <= 0:
+            return None
+        t_now = self._t if t_now is None else t_now
+        st = self.settings
+        starts = []
+        if self.estimate is not None:
+            starts.append(np.r_[self.estimate.position, math.log(self.estimate.strength)])
+        if grid or not starts:
+            factor = max(1, int(round(st.grid_bin_time / st.bin_time)))
+            g_pos, g_s = self._grid_search(*self._binned(p, c, t, factor))
+            starts.append(np.r_[g_pos, math.log(g_s)])
+            self._last_grid = t_now
+        best_th, best_f = None, np.inf
+        for x0 in starts:
+            th, f = self._refine(x0, p, c, t)
+            if f < best_f:
+                best_th, best_f = th, f
+        pos, s = best_th[:2].copy(), float(math.exp(best_th[2]))
+        info = self.fisher(pos, s)
+        try:
+            cov = np.linalg.inv(info)
+            if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) < 0):
+                raise np.linalg.LinAlgError
+        except np.linalg.LinAlgError:
+            cov = np.full((3, 3), np.nan)
+        self.estimate = SourceEstimate(float(t_now), pos, s, cov, -float(best_f), float(c.sum()))
+        self._last_update = t_now
+        return self.estimate
+
+    def update(self, force: bool = False) -> SourceEstimate | None:
+        """Refine the estimate when ``update_interval`` of data has passed (grid every ``grid_interval``).
+
+        Returns the current estimate (possibly unchanged; ``None`` before any count).
+        """
+        if not force and self._t - self._last_update < self.settings.update_interval - 1e-9:
+            return self.estimate
+        if force:
+            self._flush()
+        grid = force or self._t - self._last_grid >= self.settings.grid_interval - 1e-9
+        return self.solve(self._t, grid=grid) or self.estimate
