@@ -193,9 +193,21 @@ class World:
             self._poly_e[k, len(p):] = 0.0
         self._poly_ee = np.maximum(np.einsum("pmi,pmi->pm", self._poly_e, self._poly_e), 1e-300)
         self._circ = np.array([[*o.center, o.radius] for o in self.obstacles if o.kind == "circle"]).reshape(-1, 3)
-        # bounding circle of each polygon: the cheap lower bound that prefilters exact distances
-        self._poly_c = np.array([p.mean(axis=0) for p in polys]).reshape(-1, 2)
-        self._poly_r = np.array([np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)) for p in polys])
+        # outward unit normals and offsets of every edge line: max_m (n_m . p - c_m) is the exact
+        # signed distance inside a convex polygon and a lower bound outside, so exact point-to-edge
+        # work is needed only for points just outside (0 <= bound < cutoff)
+        normals = np.zeros_like(packed)
+        offsets = np.zeros(packed.shape[:2])
+        for k, p in enumerate(polys):
+            e = np.roll(p, -1, axis=0) - p
+            nrm = np.c_[e[:, 1], -e[:, 0]] / np.linalg.norm(e, axis=1, keepdims=True)
+            normals[k, : len(p)] = nrm
+            normals[k, len(p):] = nrm[0]          # padding repeats a real edge line
+            offsets[k, : len(p)] = np.einsum("mi,mi->m", nrm, p)
+            offsets[k, len(p):] = offsets[k, 0]
+        # edge-major columns (m * P + p) so the max over edges is M contiguous (k, P) slices
+        self._poly_n = normals.transpose(1, 0, 2).reshape(-1, 2).T   # (2, M*P)
+        self._poly_off = offsets.T.reshape(-1)                       # (M*P,)
 
     # ----------------------------------------------------------------------------- queries
     @property
@@ -274,8 +286,10 @@ class World:
         p = np.asarray(points, float).reshape(-1, 2)
         out = np.full(len(p), np.inf)
         if len(self._poly_ids):
-            d = np.linalg.norm(p[:, None, :] - self._poly_c[None], axis=2) - self._poly_r[None]  # (k, P)
-            ki, pi = np.nonzero(d < cutoff)
+            npoly = self._poly_a.shape[0]
+            hp = p @ self._poly_n - self._poly_off                            # (k, M*P)
+            d = np.maximum.reduce([hp[:, i: i + npoly] for i in range(0, hp.shape[1], npoly)])  # (k, P)
+            ki, pi = np.nonzero((d >= 0.0) & (d < cutoff))
             if len(ki):
                 rel = p[ki, None, :] - self._poly_a[pi]                                      # (K, M, 2)
                 e = self._poly_e[pi]
