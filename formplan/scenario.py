@@ -208,6 +208,28 @@ class RadiationSpec(_Section):
     dose_per_count: Positive = 0.01
 
 
+class RobotLossSpec(_Section):
+    """Robot ``robot`` stops at ``time`` [s] and becomes an obstacle for the others."""
+
+    robot: Annotated[int, Field(ge=0)]
+    time: NonNegative
+
+
+class FaultsSpec(_Section):
+    """Fault injection: neighbour ``message_loss`` probability per message and step (followers keep
+    the last value received), ``message_delay`` [steps] on every neighbour message, detector
+    ``detector_noise`` (relative standard deviation added to each count) and ``detector_dropout``
+    (probability a reading is missing), and ``robot_loss`` events. ``seed`` seeds the fault generator
+    apart from the radiation counts, so a fault-free run is unchanged by adding this section."""
+
+    message_loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    message_delay: Annotated[int, Field(ge=0)] = 0
+    detector_noise: NonNegative = 0.0
+    detector_dropout: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    robot_loss: list[RobotLossSpec] = Field(default_factory=list)
+    seed: int = 0
+
+
 class ScenarioSpec(_Section):
     """A whole scenario file."""
 
@@ -219,7 +241,7 @@ class ScenarioSpec(_Section):
     planner: PlannerSpec = Field(default_factory=PlannerSpec)
     control: ControlSpec = Field(default_factory=ControlSpec)
     radiation: RadiationSpec = Field(default_factory=RadiationSpec)
-    faults: dict[str, Any] | None = None
+    faults: FaultsSpec = Field(default_factory=FaultsSpec)
 
 
 # ------------------------------------------------------------------------------------- loaded scenario
@@ -263,6 +285,10 @@ class Scenario:
     @property
     def radiation(self) -> RadiationSpec:
         return self.spec.radiation
+
+    @property
+    def faults(self) -> FaultsSpec:
+        return self.spec.faults
 
     @property
     def map(self) -> MapSpec:
@@ -520,6 +546,10 @@ def _check_mission(sc: Scenario, check_poses: bool) -> None:
                 i = int(np.flatnonzero(hit)[0])
                 raise ScenarioError(f"robot {i} starts inside obstacle '{sc.obstacle_names[int(near.obstacle[i])]}'",
                                     f"formation.initial_positions[{i}]")
+    n = sc.formation.n
+    for k, loss in enumerate(sc.spec.faults.robot_loss):
+        if loss.robot >= n:
+            raise ScenarioError(f"robot {loss.robot} out of range for {n} robots", f"faults.robot_loss[{k}].robot")
     for k, s in enumerate(sc.radiation.sources):
         if not sc.world.inside_bounds(np.array(s.position))[0]:
             raise ScenarioError(f"source at {list(s.position)} is outside the map", f"radiation.sources[{k}].position")

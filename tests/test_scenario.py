@@ -237,3 +237,12 @@ def test_docs_example_is_the_shipped_test_scenario():
     assert sc.name == "two-rooms" and len(sc.world.obstacles) == 4
     assert not sc.checker.is_valid(np.array([20.0, 10.0, 0.0, 0.5]))   # 2.6 m wide in a 2.4 m door
     assert sc.checker.is_valid(np.array([20.0, 10.0, 0.0, 0.4]))
+
+
+def test_faults_section():
+    sc = scenario_from_dict(doc(faults={"message_loss": 0.1, "message_delay": 2, "robot_loss": [{"robot": 4, "time": 30}]}))
+    assert sc.faults.message_loss == 0.1 and sc.faults.robot_loss[0].robot == 4
+    assert scenario_from_dict(doc()).faults.message_loss == 0.0
+    assert "faults.robot_loss[0].robot: robot 9 out of range for 7 robots" in error_of(doc(faults={"robot_loss": [{"robot": 9, "time": 1}]}))
+    assert "faults.message_loss" in error_of(doc(faults={"message_loss": 1.5}))
+    assert "faults.lost_packets: unknown key" in error_of(doc(faults={"lost_packets": 0.1}))
