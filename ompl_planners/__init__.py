@@ -1,0 +1,20 @@
+"""OMPL plug-ins for formation planning: the goal-biased APF-RRT* planner, formation pose spaces,
+validity / motion-validator adapters and a by-name factory of stock planners.
+
+This package knows nothing about scenarios: it takes OMPL objects, numpy arrays and small
+duck-typed protocols (a checker with ``is_valid``/``is_valid_batch``; obstacle information with
+``clearance_and_direction``).
+"""
+
+from ompl_planners.adapters import BatchMotionValidator, ValidityChecker, install_checker
+from ompl_planners.apfrrtstar import APFRRTstar, APFRRTstarSettings, Tree
+from ompl_planners.spaces import (PoseSpaceSettings, SpaceMetric, alloc_state, make_point_space,
+                                  make_pose_space, path_to_array)
+from ompl_planners.stock import describe_planners, make_planner, planner_names
+
+__all__ = [
+    "APFRRTstar", "APFRRTstarSettings", "Tree",
+    "BatchMotionValidator", "ValidityChecker", "install_checker",
+    "PoseSpaceSettings", "SpaceMetric", "alloc_state", "make_point_space", "make_pose_space", "path_to_array",
+    "describe_planners", "make_planner", "planner_names",
+]

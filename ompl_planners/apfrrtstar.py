@@ -1,0 +1,658 @@
+"""Goal-biased APF-RRT*: the improved RRT* of the paper (Algorithm 1, eqs. (6)-(8)) as an OMPL planner.
+
+Use it like any OMPL planner::
+
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(is_valid)
+    ss.setStartAndGoalStates(start, goal)
+    ss.setPlanner(APFRRTstar(ss.getSpaceInformation(), goal_bias=0.3, range=3.0, obstacle_info=checker))
+    if ss.solve(1.0):
+        path = ss.getSolutionPath()
+
+The tree lives in preallocated numpy arrays (nearest and near-neighbour queries are one vectorised
+distance computation over all nodes); edges are checked with the space information's motion
+validator. Python owns every state this planner allocates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+
+from ompl_planners.spaces import SpaceMetric
+
+log = logging.getLogger(__name__)
+
+
+class ExtensionAdapter(Protocol):
+    """Alternatives to a blocked extension.
+
+    ``alternatives(x_near, x_new)`` returns ``(k, d)`` candidate states near ``x_new`` (for a
+    formation: the same step with the formation turned and/or shrunk), best first, whose states
+    are valid; the planner takes the first whose motion from ``x_near`` is valid.
+    """
+
+    def alternatives(self, x_near: np.ndarray, x_new: np.ndarray) -> np.ndarray: ...
+
+
+class ObstacleInfo(Protocol):
+    """Obstacle information for the artificial potential field.
+
+    ``clearance_and_direction(v)`` takes a ``(d,)`` state vector and returns the clearance ``d(x)``
+    [m] of that state (the formation's footprint, or the point) from the nearest obstacle and the
+    ``(2,)`` unit vector in the position plane pointing *away* from that obstacle.
+    """
+
+    def clearance_and_direction(self, v: np.ndarray) -> tuple[float, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class APFRRTstarSettings:
+    """Parameters of :class:`APFRRTstar`, checked on construction.
+
+    Parameters
+    ----------
+    goal_bias:
+        ``p_threshold`` of Algorithm 1: the probability that the sample is the goal, in ``[0, 1)``
+        (the paper's text and pseudocode disagree on the inequality; this is the probability of
+        sampling the goal, 0.3 in the paper).
+    range:
+        Step size ``rho`` [metre-equivalents of the space's metric], positive (3 in the paper).
+    k_att:
+        Attraction gain ``k_att`` of eq. (7), positive.
+    k_rep:
+        Repulsion gain ``k_rep`` of eq. (8), non-negative (0 disables the field).
+    influence_range:
+        ``R`` of eq. (8): obstacles farther than this [m] do not repel; positive.
+    rewire:
+        ``"knearest"`` (OMPL's default: ``k = ceil(k_rrt log(n+1))``, ``k_rrt = f e (1 + 1/d)``) or
+        ``"radius"`` (``r = min(range, gamma (log n / n)^(1/d))``, ``gamma = f (2 (1 + 1/d) mu / zeta_d)^(1/d)``).
+    rewire_factor:
+        ``f`` in the rules above (OMPL's ``rewire_factor``, 1.1), at least 1.
+    max_iterations:
+        Stop after this many iterations in one ``solve`` call (``None``: only the termination condition).
+    seed:
+        Seed of the planner's random generator (``None``: fresh entropy).
+    min_distance:
+        Floor on ``d(x)`` in eq. (8) [m], so a node grazing an obstacle gets a finite push.
+    min_separation:
+        A repelled new point closer than ``min_separation * range`` to an existing node is dropped:
+        where the repulsion dominates, the step points the same way whatever the sample, and would
+        otherwise stack near-duplicate nodes. Plain (unrepelled) steps are never dropped. In ``[0, 1)``.
+    clearance_lipschitz:
+        ``L`` such that ``|d(x) - d(y)| <= L dist(x, y)`` in the space's metric (1 for a point robot;
+        ``max(1, max scale)`` for a formation pose space with the default weights), or ``None``.
+        With it, a node whose clearance is provably above ``R`` (from a neighbour's clearance minus
+        ``L`` times the distance) is never queried: the field is exactly zero there. Without it,
+        ``clearance_and_direction`` is queried for every node the first time it is ``x_near``.
+    """
+
+    goal_bias: float = 0.3
+    range: float = 3.0
+    k_att: float = 1.0
+    k_rep: float = 10.0
+    influence_range: float = 5.0
+    rewire: str = "knearest"
+    rewire_factor: float = 1.1
+    max_iterations: int | None = None
+    seed: int | None = None
+    min_distance: float = 1e-2
+    min_separation: float = 0.05
+    clearance_lipschitz: float | None = None
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"{name}: {why}, got {getattr(self, name)!r}")
+
+        if not 0.0 <= self.goal_bias < 1.0:
+            raise bad("goal_bias", "must be in [0, 1)")
+        for name in ("range", "k_att", "influence_range", "min_distance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise bad(name, "must be a positive number")
+        if not 0.0 <= self.min_separation < 1.0:
+            raise bad("min_separation", "must be in [0, 1)")
+        if not (math.isfinite(self.k_rep) and self.k_rep >= 0):
+            raise bad("k_rep", "must be a non-negative number")
+        if self.rewire not in ("knearest", "radius"):
+            raise bad("rewire", "must be 'knearest' or 'radius'")
+        if not (math.isfinite(self.rewire_factor) and self.rewire_factor >= 1.0):
+            raise bad("rewire_factor", "must be at least 1")
+        if self.clearance_lipschitz is not None and not (math.isfinite(self.clearance_lipschitz)
+                                                         and self.clearance_lipschitz > 0):
+            raise bad("clearance_lipschitz", "must be a positive number or None")
+        if self.max_iterations is not None and (int(self.max_iterations) != self.max_iterations
+                                                or self.max_iterations < 1):
+            raise bad("max_iterations", "must be a positive integer or None")
+
+
+@dataclass(frozen=True)
+class Tree:
+    """A snapshot of the planner's search tree.
+
+    Parameters
+    ----------
+    states:
+        ``(N, d)`` node coordinates (flat, see :class:`~ompl_planners.spaces.SpaceMetric`).
+    parents:
+        ``(N,)`` parent index of each node, ``-1`` for a root (start state).
+    costs:
+        ``(N,)`` cost-to-come of each node [objective units; metre-equivalents for path length].
+    clearances:
+        ``(N,)`` clearance ``d(x)`` [m] of each node from ``obstacle_info`` where it was queried (NaN
+        where the planner did not need it), or ``None`` without ``obstacle_info``.
+    goal_nodes:
+        Indices of nodes that satisfy the goal.
+    """
+
+    states: np.ndarray
+    parents: np.ndarray
+    costs: np.ndarray
+    clearances: np.ndarray | None
+    goal_nodes: np.ndarray
+
+    def edges(self) -> np.ndarray:
+        """``(N - roots, 2, d)`` parent/child coordinate pairs, e.g. for drawing."""
+        child = np.flatnonzero(self.parents >= 0)
+        return np.stack([self.states[self.parents[child]], self.states[child]], axis=1)
+
+
+def unit_ball_volume(d: int) -> float:
+    """Lebesgue measure of the unit ball in ``R^d``, ``pi^(d/2) / Gamma(d/2 + 1)``."""
+    return math.pi ** (d / 2.0) / math.gamma(d / 2.0 + 1.0)
+
+
+class APFRRTstar(ob.Planner):
+    """Goal-biased RRT* whose extension is steered by an artificial potential field.
+
+    Each iteration (Algorithm 1 of the paper): with probability ``goal_bias`` the sample is the
+    goal, otherwise uniform in the bounds; the nearest node ``x_near`` is found; the new node is
+    ``x_near + F`` with ``F = U_att + U_rep`` (eq. (6)) limited to one step ``rho``:
+
+    - eq. (7): ``U_att = rho k_att (x_rand - x_near) / |x_rand - x_near|`` in all coordinates (when the
+      sample lies within ``rho`` the step is the distance to it, so the tree lands on it);
+    - eq. (8): ``U_rep = rho k_rep (1/d - 1/R) / d^3 * u_away`` for ``d = d(x_near) <= R``, in the
+      position coordinates only, ``u_away`` the unit vector from the nearest obstacle *toward*
+      ``x_near``. The paper prints ``(x_obstacle - x_near)/|...|``, which points toward the obstacle
+      and would pull the tree into it; repulsion must push away, so we use the opposite sign.
+    - A goal sample within one step is taken as is (no repulsion), so goals beside obstacles are
+      reachable exactly.
+
+    Then RRT*: the new node chooses the parent minimising cost-to-come among its near neighbours
+    (candidates checked lazily in cost order) and rewires neighbours through itself when that is
+    cheaper, propagating the cost change to their descendants. It is anytime: it keeps improving
+    until the termination condition, unless the objective's cost threshold is satisfied (then it
+    stops at that solution, the rule OMPL's RRT* follows). Without ``obstacle_info`` (or with
+    ``k_rep = 0``) it is a goal-biased RRT*.
+
+    Parameters
+    ----------
+    si:
+        The OMPL space information (any RealVector / SO2 / SE2 / compound space).
+    goal_bias, range, k_att, k_rep, influence_range, rewire, rewire_factor, max_iterations, seed:
+        See :class:`APFRRTstarSettings`.
+    obstacle_info:
+        An object with ``clearance_and_direction(v)`` (:class:`ObstacleInfo`), or ``None``.
+    clearance_lipschitz:
+        See :class:`APFRRTstarSettings`.
+    extension_adapter:
+        An object with ``alternatives(x_near, x_new)`` (:class:`ExtensionAdapter`) tried when the
+        motion ``x_near -> x_new`` is blocked, or ``None`` (plain RRT* extension). This is how a
+        formation turns and shrinks into a narrow passage without waiting for a lucky sample.
+    name:
+        Planner name reported to OMPL (benchmarks use it).
+
+    Attributes (after ``solve``)
+    ----------------------------
+    iterations:
+        Iterations of the last ``solve`` call.
+    goal_samples:
+        How many of those iterations sampled the goal (``goal_bias`` in expectation).
+    adapted_extensions:
+        How many blocked extensions the ``extension_adapter`` rescued.
+    tree_size:
+        Number of nodes in the tree.
+    time_to_first_solution:
+        Wall time [s] from the start of ``solve`` to the first exact solution (``None`` if none).
+    iterations_to_first_solution:
+        Iteration count at the first exact solution.
+    first_cost, final_cost:
+        Cost of the first and of the final exact solution (``None`` if none).
+    solve_time:
+        Wall time of the last ``solve`` call [s].
+    status:
+        Name of the last returned status (``"EXACT_SOLUTION"``, ...).
+    last_error:
+        Traceback text of an internal error that made ``solve`` return ``CRASH``, else ``None``.
+
+    Notes
+    -----
+    The random generator is seeded once, at construction (and by :meth:`reseed`); ``clear`` does
+    not reseed, so repeated runs of one instance differ while two instances built with the same
+    seed behave identically. The tree persists between ``solve`` calls until ``clear``.
+    """
+
+    def __init__(self, si: ob.SpaceInformation, goal_bias: float = 0.3, range: float = 3.0,  # noqa: A002
+                 k_att: float = 1.0, k_rep: float = 10.0, influence_range: float = 5.0,
+                 rewire: str = "knearest", rewire_factor: float = 1.1, max_iterations: int | None = None,
+                 seed: int | None = None, obstacle_info: ObstacleInfo | None = None,
+                 clearance_lipschitz: float | None = None, extension_adapter: ExtensionAdapter | None = None,
+                 name: str = "APFRRTstar") -> None:
+        super().__init__(si, name)
+        self._si = si
+        self.settings = APFRRTstarSettings(goal_bias=goal_bias, range=range, k_att=k_att, k_rep=k_rep,
+                                           influence_range=influence_range, rewire=rewire,
+                                           rewire_factor=rewire_factor, max_iterations=max_iterations,
+                                           seed=seed, clearance_lipschitz=clearance_lipschitz)
+        if obstacle_info is not None and not callable(getattr(obstacle_info, "clearance_and_direction", None)):
+            raise TypeError("obstacle_info: needs a clearance_and_direction(state_vector) method")
+        self.obstacle_info = obstacle_info
+        if extension_adapter is not None and not callable(getattr(extension_adapter, "alternatives", None)):
+            raise TypeError("extension_adapter: needs an alternatives(x_near, x_new) method")
+        self.extension_adapter = extension_adapter
+        self.adapted_extensions = 0
+        self.rng = np.random.default_rng(seed)
+        self._metric: SpaceMetric | None = None
+        self._reset_tree()
+        self._reset_stats()
+
+    # ------------------------------------------------------------------ parameters
+    def _set(self, **kw: Any) -> None:
+        self.settings = dataclasses.replace(self.settings, **kw)
+
+    goal_bias = property(lambda self: self.settings.goal_bias, lambda self, v: self._set(goal_bias=v),
+                         doc="Probability of sampling the goal (p_threshold).")
+    range = property(lambda self: self.settings.range, lambda self, v: self._set(range=v),
+                     doc="Step size rho [metre-equivalents].")
+    k_att = property(lambda self: self.settings.k_att, lambda self, v: self._set(k_att=v),
+                     doc="Attraction gain of eq. (7).")
+    k_rep = property(lambda self: self.settings.k_rep, lambda self, v: self._set(k_rep=v),
+                     doc="Repulsion gain of eq. (8).")
+    influence_range = property(lambda self: self.settings.influence_range,
+                               lambda self, v: self._set(influence_range=v),
+                               doc="Influence range R of eq. (8) [m].")
+    max_iterations = property(lambda self: self.settings.max_iterations,
+                              lambda self, v: self._set(max_iterations=v),
+                              doc="Iteration cap per solve call (None: none).")
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the random generator from ``seed``."""
+        self._set(seed=seed)
+        self.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------------ OMPL interface
+    def setup(self) -> None:
+        """OMPL ``setup``: build the numpy metric of the space and default the objective to path length."""
+        ob.Planner.setup(self)
+        self._metric = SpaceMetric(self._si.getStateSpace())
+        pdef = self.getProblemDefinition()
+        if pdef is not None and not pdef.hasOptimizationObjective():
+            pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(self._si))
+
+    def clear(self) -> None:
+        """OMPL ``clear``: forget the tree and the statistics (the random generator continues)."""
+        ob.Planner.clear(self)
+        self._reset_tree()
+        self._reset_stats()
+
+    def solve(self, ptc: ob.PlannerTerminationCondition) -> ob.PlannerStatus:
+        """OMPL ``solve``: grow the tree until ``ptc()`` (checked every iteration) or ``max_iterations``.
+
+        Returns ``EXACT_SOLUTION``, ``APPROXIMATE_SOLUTION`` (best partial path, flagged approximate),
+        ``TIMEOUT`` (nothing to report), ``INVALID_START``, ``INVALID_GOAL``, or ``CRASH`` when an
+        internal error occurred (logged, traceback in ``last_error``; never raised, so a host program
+        or an ``ompl.tools.Benchmark`` run survives it).
+        """
+        t0 = time.perf_counter()
+        try:
+            status = self._solve(ptc, t0)
+        except Exception:  # noqa: BLE001 -- an exception escaping into OMPL aborts the host process
+            self.last_error = traceback.format_exc()
+            log.error("APFRRTstar.solve crashed:\n%s", self.last_error)
+            status = ob.PlannerStatus.CRASH
+        self.solve_time = time.perf_counter() - t0
+        self.status = status.name
+        return ob.PlannerStatus(status)
+
+    # ------------------------------------------------------------------ tree access
+    def tree(self) -> Tree:
+        """A copy of the search tree (states, parents, costs, clearances, goal nodes)."""
+        n = self._n
+        return Tree(states=self._X[:n].copy(), parents=self._parent[:n].copy(), costs=self._cost[:n].copy(),
+                    clearances=self._clr[:n].copy() if self.obstacle_info is not None else None,
+                    goal_nodes=np.array(sorted(self._goal_nodes), dtype=np.int64))
+
+    def best_path_indices(self) -> np.ndarray:
+        """Node indices root -> best goal node of the current best exact solution (empty if none)."""
+        if not self._goal_nodes:
+            return np.zeros(0, dtype=np.int64)
+        g = np.fromiter(self._goal_nodes, dtype=np.int64)
+        return self._trace(int(g[np.argmin(self._cost[g])]))
+
+    # ------------------------------------------------------------------ internals
+    def _reset_tree(self, capacity: int = 1024) -> None:
+        d = self._metric.dim if self._metric is not None else int(self._si.getStateDimension())
+        self._n = 0
+        self._X = np.empty((capacity, d))
+        self._parent = np.full(capacity, -1, dtype=np.int64)
+        self._cost = np.empty(capacity)
+        self._clr = np.full(capacity, np.nan)     # exact clearance where queried
+        self._clr_lb = np.full(capacity, -np.inf)  # lower bound from a neighbour (Lipschitz)
+        self._dir = np.zeros((capacity, 2))
+        self._children: list[list[int]] = []
+        self._goal_nodes: set[int] = set()
+
+    def _reset_stats(self) -> None:
+        self.iterations = 0
+        self.goal_samples = 0
+        self.tree_size = self._n
+        self.time_to_first_solution: float | None = None
+        self.iterations_to_first_solution: int | None = None
+        self.first_cost: float | None = None
+        self.final_cost: float | None = None
+        self.solve_time = 0.0
+        self.status = "UNKNOWN"
+        self.last_error: str | None = None
+
+    def _grow(self) -> None:
+        cap = 2 * self._X.shape[0]
+        self._X = np.resize(self._X, (cap, self._X.shape[1]))
+        self._parent = np.resize(self._parent, cap)
+        self._cost = np.resize(self._cost, cap)
+        self._clr = np.resize(self._clr, cap)
+        self._clr_lb = np.resize(self._clr_lb, cap)
+        self._dir = np.resize(self._dir, (cap, 2))
+
+    def _add_node(self, x: np.ndarray, parent: int, cost: float, lower_bound: float = -np.inf) -> int:
+        if self._n == self._X.shape[0]:
+            self._grow()
+        i = self._n
+        self._X[i] = x
+        self._parent[i] = parent
+        self._cost[i] = cost
+        self._clr[i] = np.nan
+        self._clr_lb[i] = lower_bound
+        self._children.append([])
+        if parent >= 0:
+            self._children[parent].append(i)
+        self._n += 1
+        return i
+
+    def _trace(self, i: int) -> np.ndarray:
+        out = []
+        while i >= 0:
+            out.append(i)
+            i = int(self._parent[i])
+        return np.array(out[::-1], dtype=np.int64)
+
+    def _subtree(self, i: int) -> list[int]:
+        out, stack = [], [i]
+        while stack:
+            j = stack.pop()
+            out.append(j)
+            stack.extend(self._children[j])
+        return out
+
+    def _clearance(self, i: int) -> float:
+        """Exact clearance of node ``i`` (queried once, then cached with its direction)."""
+        d = self._clr[i]
+        if np.isnan(d):
+            d, u = self.obstacle_info.clearance_and_direction(self._X[i])
+            d = float(d)
+            self._clr[i] = d
+            self._clr_lb[i] = d
+            self._dir[i] = np.asarray(u, dtype=float)[:2]
+        return d
+
+    def _apf_point(self, x_near: np.ndarray, i_near: int, x_rand: np.ndarray,
+                   goal_sample: bool) -> tuple[np.ndarray, bool]:
+        """The new point ``x_near + F`` of eqs. (6)-(8), at most one step ``rho`` from ``x_near``.
+
+        Returns the point and whether the repulsion acted.
+        """
+        s = self.settings
+        m = self._metric
+        diff = m.difference(x_near, x_rand)
+        dist = float(m.norm(diff))
+        if dist == 0.0:
+            return x_near.copy(), False
+        step = min(s.range, dist)
+        if goal_sample and dist <= s.range:
+            return m.wrap(x_rand), False
+        force = (s.k_att * step / dist) * diff  # eq. (7)
+        repelled = False
+        if self.obstacle_info is not None and s.k_rep > 0.0 and self._clr_lb[i_near] <= s.influence_range:
+            d = self._clearance(i_near)
+            if d <= s.influence_range:
+                d = max(d, s.min_distance)
+                mag = s.range * s.k_rep * (1.0 / d - 1.0 / s.influence_range) / d ** 3  # eq. (8), pushing away
+                force[:2] += mag * self._dir[i_near]
+                repelled = True
+        norm = float(m.norm(force))
+        if norm > s.range:
+            force *= s.range / norm
+        return m.clip(x_near + force), repelled
+
+    def _solve(self, ptc: ob.PlannerTerminationCondition, t0: float) -> Any:
+        S = ob.PlannerStatus
+        self.checkValidity()
+        si = self._si
+        if self._metric is None:
+            self._metric = SpaceMetric(si.getStateSpace())
+        m = self._metric
+        if self._X.shape[1] != m.dim:
+            self._reset_tree()
+        pdef = self.getProblemDefinition()
+        if not pdef.hasOptimizationObjective():
+            pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+        obj = pdef.getOptimizationObjective()
+        path_length = isinstance(obj, ob.PathLengthOptimizationObjective)
+        goal = pdef.getGoal()
+        pis = self.getPlannerInputStates()
+        s = self.settings
+
+        self.iterations = 0
+        self.goal_samples = 0
+        self.adapted_extensions = 0
+        self.time_to_first_solution = None
+        self.iterations_to_first_solution = None
+        self.first_cost = None
+        self.last_error = None
+
+        st = pis.nextStart()
+        while st is not None:
+            self._add_node(m.to_array(st), -1, 0.0)
+            st = pis.nextStart()
+        if self._n == 0:
+            log.error("%s: no valid start state", self.getName())
+            return S.INVALID_START
+
+        # the goal: a vector (GoalState), a few valid samples (sampleable region), or a predicate
+        goal_vec = None
+        goal_threshold = 0.0
+        goal_samples: list[np.ndarray] = []
+        if isinstance(goal, ob.GoalState):
+            goal_vec = m.to_array(goal.getState())
+            goal_threshold = float(goal.getThreshold())
+            if not si.isValid(goal.getState()) or not si.satisfiesBounds(goal.getState()):
+                log.error("%s: the goal state is invalid", self.getName())
+                return S.INVALID_GOAL
+            goal_samples.append(goal_vec)
+        elif isinstance(goal, ob.GoalSampleableRegion):
+            while len(goal_samples) < 16 and pis.haveMoreGoalStates():
+                g = pis.nextGoal()
+                if g is None:
+                    break
+                goal_samples.append(m.to_array(g))
+            if not goal_samples and goal.maxSampleCount() > 0:
+                log.error("%s: no valid goal state could be sampled", self.getName())
+                return S.INVALID_GOAL
+        scratch_a, scratch_b = si.allocState(), si.allocState()
+
+        def satisfied(x: np.ndarray) -> tuple[bool, float]:
+            if goal_vec is not None:
+                dg = float(m.distance(x, goal_vec))
+                return dg <= goal_threshold, dg
+            m.to_state(x, scratch_a)
+            return bool(goal.isSatisfied(scratch_a)), float(goal.distanceGoal(scratch_a))
+
+        mv = si.getMotionValidator()
+        check_vectors = getattr(mv, "check_vectors", None)
+
+        def motion_ok(a: np.ndarray, b: np.ndarray) -> bool:
+            if check_vectors is not None:
+                return bool(check_vectors(a, b))
+            return bool(si.checkMotion(m.to_state(a, scratch_a), m.to_state(b, scratch_b)))
+
+        def edge_costs(sources: np.ndarray, x: np.ndarray) -> np.ndarray:
+            if path_length:
+                return m.distance(sources, x)
+            m.to_state(x, scratch_b)
+            return np.array([obj.motionCost(m.to_state(a, scratch_a), scratch_b).value() for a in sources])
+
+        # approximate-solution bookkeeping over the nodes already in the tree
+        best_dist, best_approx = math.inf, -1
+        for i in range(self._n):
+            ok, dg = satisfied(self._X[i])
+            if ok:
+                self._goal_nodes.add(i)
+            if dg < best_dist:
+                best_dist, best_approx = dg, i
+
+        dim = m.dim
+        k_rrt = s.rewire_factor * (math.e + math.e / dim)
+        r_rrt = s.rewire_factor * (2.0 * (1.0 + 1.0 / dim) * (si.getSpaceMeasure() / unit_ball_volume(dim))) ** (1.0 / dim)
+        goal_p = s.goal_bias if goal_samples else 0.0
+        best_cost = min((self._cost[g] for g in self._goal_nodes), default=math.inf)
+        if self._goal_nodes:
+            self.first_cost = float(best_cost)
+        max_it = s.max_iterations
+
+        while not ptc():
+            if max_it is not None and self.iterations >= max_it:
+                break
+            self.iterations += 1
+            n = self._n
+            goal_sample = goal_p > 0.0 and self.rng.random() < goal_p
+            self.goal_samples += goal_sample
+            if goal_sample:
+                x_rand = goal_samples[int(self.rng.integers(len(goal_samples)))] if len(goal_samples) > 1 \
+                    else goal_samples[0]
+            else:
+                x_rand = m.sample_uniform(self.rng)
+            X = self._X[:n]
+            i_near = int(np.argmin(m.distance(X, x_rand)))
+            x_near = X[i_near]
+            x_new, repelled = self._apf_point(x_near, i_near, x_rand, goal_sample)
+            if float(m.distance(x_near, x_new)) <= 1e-12:
+                continue
+            if repelled and float(np.min(m.distance(X, x_new))) < s.min_separation * s.range:
+                continue  # a strong field points the same way whatever the sample: no duplicate nodes
+            if not motion_ok(x_near, x_new):
+                if self.extension_adapter is None:
+                    continue
+                for cand in np.atleast_2d(self.extension_adapter.alternatives(x_near, x_new)):
+                    if motion_ok(x_near, cand):
+                        x_new = m.wrap(cand)
+                        self.adapted_extensions += 1
+                        break
+                else:
+                    continue
+
+            # near neighbours of x_new (RRT*'s k-nearest or shrinking-ball rule)
+            d_new = m.distance(X, x_new)
+            card = n + 1
+            if s.rewire == "knearest":
+                k = min(n, int(math.ceil(k_rrt * math.log(card))))
+                near = np.argpartition(d_new, k - 1)[:k] if k < n else np.arange(n)
+                near = near[d_new[near] < s.range]  # as OMPL's RRT*: no edge longer than one step
+            else:
+                r = min(s.range, r_rrt * (math.log(card) / card) ** (1.0 / dim))
+                near = np.flatnonzero(d_new <= r)
+            if not np.any(near == i_near):
+                near = np.append(near, i_near)
+            c_edge = d_new[near] if path_length else edge_costs(X[near], x_new)
+
+            # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
+            through = self._cost[near] + c_edge
+            order = np.argsort(through, kind="stable")
+            checked: dict[int, bool] = {}
+            parent_pos = -1
+            for pos in order:
+                j = int(near[pos])
+                ok = True if j == i_near else motion_ok(X[j], x_new)
+                checked[j] = ok
+                if ok:
+                    parent_pos = int(pos)
+                    break
+            parent = int(near[parent_pos])
+            lb = -np.inf
+            if s.clearance_lipschitz is not None:
+                lb = self._clr_lb[i_near] - s.clearance_lipschitz * float(d_new[i_near])
+            i_new = self._add_node(x_new, parent, float(through[parent_pos]), lb)
+            c_new = self._cost[i_new]
+
+            # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
+            for pos in range(len(near)):
+                j = int(near[pos])
+                if j == parent:
+                    continue
+                c_via = c_new + c_edge[pos]
+                if c_via < self._cost[j] - 1e-12:
+                    ok = checked.get(j)
+                    if ok is None:
+                        ok = motion_ok(x_new, self._X[j])
+                    if ok:
+                        old = int(self._parent[j])
+                        if old >= 0:
+                            self._children[old].remove(j)
+                        self._children[i_new].append(j)
+                        self._parent[j] = i_new
+                        sub = self._subtree(j)
+                        self._cost[sub] += c_via - self._cost[j]
+
+            ok, dg = satisfied(x_new)
+            if ok:
+                self._goal_nodes.add(i_new)
+            if dg < best_dist:
+                best_dist, best_approx = dg, i_new
+            if self._goal_nodes:
+                g = np.fromiter(self._goal_nodes, dtype=np.int64)
+                c = float(np.min(self._cost[g]))
+                if self.time_to_first_solution is None:
+                    self.time_to_first_solution = time.perf_counter() - t0
+                    self.iterations_to_first_solution = self.iterations
+                    self.first_cost = c
+                if c < best_cost:
+                    best_cost = c
+                    if obj.isSatisfied(ob.Cost(best_cost)):
+                        break
+
+        self.tree_size = self._n
+        if self._goal_nodes:
+            idx = self.best_path_indices()
+            self.final_cost = float(self._cost[idx[-1]])
+            self._publish(idx, approximate=False, difference=0.0)
+            return S.EXACT_SOLUTION
+        self.final_cost = None
+        if best_approx >= 0 and self._n > 1 and best_approx != 0:
+            self._publish(self._trace(best_approx), approximate=True, difference=best_dist)
+            return S.APPROXIMATE_SOLUTION
+        return S.TIMEOUT
+
+    def _publish(self, idx: np.ndarray, approximate: bool, difference: float) -> None:
+        si = self._si
+        path = og.PathGeometric(si)
+        state = si.allocState()
+        for i in idx:
+            path.append(self._metric.to_state(self._X[i], state))  # PathGeometric copies the state
+        self.getProblemDefinition().addSolutionPath(path, approximate, float(difference), self.getName())

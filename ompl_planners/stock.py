@@ -1,0 +1,102 @@
+"""Make a planner by name: the stock OMPL geometric planners and our APF-RRT*.
+
+Every planner is built on the same ``SpaceInformation``, so all of them see the same validity
+checker and motion validator; that is what makes their numbers comparable.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from ompl import base as ob
+from ompl import geometric as og
+
+from ompl_planners.apfrrtstar import APFRRTstar
+
+
+def _apf(si: ob.SpaceInformation, **kw: Any) -> ob.Planner:
+    return APFRRTstar(si, **kw)
+
+
+def _goal_biased(si: ob.SpaceInformation, **kw: Any) -> ob.Planner:
+    kw = dict(kw)
+    kw["obstacle_info"] = None
+    kw.setdefault("name", "GoalBiasedRRTstar")
+    return APFRRTstar(si, **kw)
+
+
+#: name -> (constructor, one-line description); names are lower case.
+_STOCK: dict[str, tuple[Callable[[ob.SpaceInformation], ob.Planner], str]] = {
+    "rrt": (og.RRT, "RRT (LaValle 1998), goal-biased"),
+    "rrtconnect": (og.RRTConnect, "bidirectional RRT-Connect"),
+    "rrtstar": (og.RRTstar, "RRT* (asymptotically optimal)"),
+    "informedrrtstar": (og.InformedRRTstar, "Informed RRT*"),
+    "sorrtstar": (og.SORRTstar, "Sorted Informed RRT*"),
+    "bitstar": (og.BITstar, "Batch Informed Trees"),
+    "aorrtc": (og.AORRTC, "asymptotically optimal RRT-Connect"),
+    "prm": (og.PRM, "Probabilistic RoadMap"),
+    "prmstar": (og.PRMstar, "PRM*"),
+    "fmt": (og.FMT, "Fast Marching Tree"),
+    "bfmt": (og.BFMT, "bidirectional FMT"),
+    "kpiece": (og.KPIECE1, "KPIECE"),
+    "bkpiece": (og.BKPIECE1, "bidirectional KPIECE"),
+    "lbkpiece": (og.LBKPIECE1, "lazy bidirectional KPIECE"),
+}
+
+#: Our planners: ``apfrrtstar`` (the paper's planner) and ``gbrrtstar`` (the same without the field).
+_OURS = {"apfrrtstar": (_apf, "goal-biased APF-RRT* (this package; the paper's Algorithm 1)"),
+         "gbrrtstar": (_goal_biased, "goal-biased RRT* (APFRRTstar without the potential field)")}
+
+
+def planner_names() -> list[str]:
+    """All valid planner names, ours first."""
+    return [*_OURS, *_STOCK]
+
+
+def describe_planners() -> dict[str, str]:
+    """``{name: description}`` for every planner."""
+    return {k: v[1] for k, v in {**_OURS, **_STOCK}.items()}
+
+
+def make_planner(name: str, si: ob.SpaceInformation, *, range: float | None = None,  # noqa: A002
+                 goal_bias: float | None = None, **apf_options: Any) -> ob.Planner:
+    """Build planner ``name`` on ``si``.
+
+    Parameters
+    ----------
+    name:
+        One of :func:`planner_names` (case-insensitive; ``-`` and ``_`` ignored).
+    si:
+        The space information shared by every planner compared.
+    range:
+        Step size [metre-equivalents] for planners that have one (``setRange``); ``None`` keeps
+        the planner's default (OMPL: 20% of the space's maximum extent).
+    goal_bias:
+        Probability of sampling the goal for planners that have one (``setGoalBias``); ``None``
+        keeps the default (OMPL: 0.05; ours: 0.3).
+    **apf_options:
+        Further :class:`~ompl_planners.APFRRTstar` arguments (``k_att``, ``k_rep``,
+        ``influence_range``, ``seed``, ``obstacle_info``, ``max_iterations``, ...); ignored by stock
+        planners.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name; the message lists the valid names.
+    """
+    key = name.lower().replace("-", "").replace("_", "")
+    if key in _OURS:
+        kw = dict(apf_options)
+        if range is not None:
+            kw["range"] = range
+        if goal_bias is not None:
+            kw["goal_bias"] = goal_bias
+        return _OURS[key][0](si, **kw)
+    if key not in _STOCK:
+        raise ValueError(f"unknown planner {name!r}; valid names: {', '.join(planner_names())}")
+    planner = _STOCK[key][0](si)
+    if range is not None and hasattr(planner, "setRange"):
+        planner.setRange(float(range))
+    if goal_bias is not None and hasattr(planner, "setGoalBias"):
+        planner.setGoalBias(float(goal_bias))
+    return planner

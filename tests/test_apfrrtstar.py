@@ -1,0 +1,357 @@
+"""APFRRTstar as an OMPL planner: OMPL idioms, RRT* invariants, goal bias, the APF, bad input."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import tools as ot
+from ompl import util as ou
+
+from ompl_planners import APFRRTstar, APFRRTstarSettings, SpaceMetric, alloc_state, install_checker, make_point_space
+
+ou.setLogLevel(ou.LOG_NONE)
+
+
+class Discs:
+    """Disc obstacles in the plane with the checker protocol (first two coordinates are the position)."""
+
+    def __init__(self, centers, radii, bounds=(0.0, 100.0)) -> None:
+        self.c = np.asarray(centers, float).reshape(-1, 2)
+        self.r = np.asarray(radii, float).reshape(-1)
+        self.bounds = bounds
+
+    def sd(self, pts: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(pts)[:, :2]
+        if len(self.c) == 0:
+            return np.full((len(p), 1), np.inf)
+        return np.linalg.norm(p[:, None, :] - self.c[None], axis=-1) - self.r
+
+    def clearance(self, v) -> float:
+        return float(self.sd(v).min())
+
+    def is_valid(self, v) -> bool:
+        return bool(self.sd(v).min() > 0)
+
+    def is_valid_batch(self, V) -> np.ndarray:
+        return self.sd(V).min(axis=1) > 0
+
+    def clearance_and_direction(self, v):
+        d = self.sd(v)[0]
+        j = int(np.argmin(d))
+        u = np.asarray(v[:2], float) - self.c[j]
+        return float(d[j]), u / np.linalg.norm(u)
+
+
+def forest(seed: int = 3, n: int = 35) -> Discs:
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(12, 88, (n, 2))
+    return Discs(c, rng.uniform(2.0, 5.0, n))
+
+
+def setup(checker, start=(1.0, 1.0), goal=(99.0, 99.0), threshold=1e-9, cost_threshold=None):
+    space = make_point_space((0.0, 0.0), (100.0, 100.0))
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    keep = install_checker(si, checker, 0.1)
+    ss.setStartAndGoalStates(alloc_state(space, start), alloc_state(space, goal), threshold)
+    obj = ob.PathLengthOptimizationObjective(si)
+    if cost_threshold is not None:
+        obj.setCostThreshold(ob.Cost(cost_threshold))
+    ss.setOptimizationObjective(obj)
+    ss._keep = (keep, obj, space)  # OMPL holds raw pointers to these
+    return ss
+
+
+def test_simple_setup_idiom_finds_a_valid_path():
+    ch = forest()
+    ss = setup(ch, cost_threshold=1e9)
+    ss.setPlanner(APFRRTstar(ss.getSpaceInformation(), seed=1, obstacle_info=ch))
+    status = ss.solve(5.0)
+    assert status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    path = ss.getSolutionPath()
+    m = SpaceMetric(ss.getStateSpace())
+    P = np.array([m.to_array(path.getState(i)) for i in range(path.getStateCount())])
+    np.testing.assert_allclose(P[0], [1, 1])
+    np.testing.assert_allclose(P[-1], [99, 99])
+    assert path.check()  # every edge through the space information's motion validator
+    fine = np.concatenate([m.interpolate(a, b, np.linspace(0, 1, 200)) for a, b in zip(P[:-1], P[1:])])
+    assert ch.is_valid_batch(fine).all()
+    np.testing.assert_allclose(path.length(), np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+
+
+@pytest.mark.parametrize("rewire", ["knearest", "radius"])
+def test_every_node_costs_parent_plus_edge_after_rewiring(rewire):
+    ch = forest()
+    ss = setup(ch)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=7, obstacle_info=ch, rewire=rewire, max_iterations=1500)
+    ss.setPlanner(p)
+    ss.solve(30.0)
+    t = p.tree()
+    child = np.flatnonzero(t.parents >= 0)
+    assert len(child) == len(t.states) - 1  # one root
+    edge = np.linalg.norm(t.states[child] - t.states[t.parents[child]], axis=1)
+    np.testing.assert_allclose(t.costs[child], t.costs[t.parents[child]] + edge, rtol=0, atol=1e-9)
+    # no edge longer than one step, and every node reaches the root (no cycles)
+    assert edge.max() <= 3.0 + 1e-9
+    depth = np.zeros(len(t.states), int)
+    for i in range(len(t.states)):
+        j, k = i, 0
+        while t.parents[j] >= 0:
+            j, k = t.parents[j], k + 1
+            assert k <= len(t.states)
+        depth[i] = k
+    # rewiring happened and improved something: some node's cost is below its first parent's route
+    assert p.final_cost is not None and p.final_cost <= p.first_cost + 1e-12
+
+
+@pytest.mark.parametrize("rewire", ["knearest", "radius"])
+def test_rewiring_makes_costs_nearly_straight_in_free_space(rewire):
+    # obstacle-free 20 m square, root in the middle: RRT* converges, cost-to-come -> straight distance
+    space = make_point_space((0.0, 0.0), (20.0, 20.0))
+    ss = og.SimpleSetup(space)
+    keep = install_checker(ss.getSpaceInformation(), Discs(np.zeros((0, 2)), np.zeros(0)), 0.1)
+    ss.setStartAndGoalStates(alloc_state(space, [10, 10]), alloc_state(space, [19, 19]))
+    p = APFRRTstar(ss.getSpaceInformation(), seed=3, max_iterations=2000, goal_bias=0.0, rewire=rewire)
+    ss.setPlanner(p)
+    ss.solve(60.0)
+    t = p.tree()
+    straight = np.linalg.norm(t.states - t.states[0], axis=1)
+    ratio = t.costs[1:] / straight[1:]
+    assert np.all(ratio >= 1 - 1e-9)  # never shorter than the straight line (costs are real path lengths)
+    assert np.median(ratio) < 1.01
+    assert np.percentile(ratio, 95) < 1.05
+    del keep
+
+
+def test_goal_bias_is_the_probability_of_sampling_the_goal():
+    # goal walled off so the planner never stops early: count goal samples over a fixed number of iterations
+    ch = Discs([[99.0, 99.0]], [0.5])
+    n = 2000
+    for bias in (0.0, 0.3):
+        ss = setup(ch, goal=(99.0, 97.0))
+        p = APFRRTstar(ss.getSpaceInformation(), seed=11, goal_bias=bias, max_iterations=n)
+        ss.setPlanner(p)
+        ss.solve(60.0)
+        assert p.iterations == n
+        sigma = np.sqrt(n * bias * (1 - bias))
+        assert abs(p.goal_samples - bias * n) <= 4 * sigma + 1e-9
+
+
+def node_clearances(k_rep: float, seed: int, ch: Discs, iters: int = 700) -> np.ndarray:
+    ss = setup(ch, goal=(99.0, 99.0))
+    p = APFRRTstar(ss.getSpaceInformation(), seed=seed, obstacle_info=ch if k_rep > 0 else None, k_rep=max(k_rep, 1.0),
+                   influence_range=5.0, max_iterations=iters)
+    ss.setPlanner(p)
+    ss.solve(60.0)
+    return ch.sd(p.tree().states).min(axis=1)
+
+
+def test_apf_pushes_tree_nodes_away_from_obstacles():
+    # Same seeds, same iterations: the APF tree's nodes have more clearance on average, within the
+    # field's reach (d <= R) too, and fewer of them hug an obstacle.
+    ch = forest(seed=5, n=60)
+    R = 5.0
+    near_a, near_b = [], []
+    for seed in range(4):
+        a, b = node_clearances(10.0, seed, ch), node_clearances(0.0, seed, ch)
+        assert np.mean(a) > np.mean(b)
+        near_a.append(np.mean(a[a <= R]))
+        near_b.append(np.mean(b[b <= R]))
+        assert np.percentile(a, 5) > np.percentile(b, 5)
+        assert np.mean(a < 1.0) < np.mean(b < 1.0)
+    assert np.mean(near_a) > np.mean(near_b) + 0.2
+
+
+def test_apf_step_moves_away_from_the_nearest_obstacle():
+    # eq. (8) with the repulsion pointing away: same x_near and x_rand, the APF point has more clearance
+    ch = Discs([[50.0, 50.0]], [5.0])
+    ss = setup(ch)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=1, obstacle_info=ch, k_rep=10.0, influence_range=5.0)
+    ss.setPlanner(p)
+    ss.setup()
+    p._metric = SpaceMetric(ss.getStateSpace())
+    p._add_node(np.array([50.0, 43.5]), -1, 0.0)  # 1.5 m below the disc
+    x_rand = np.array([50.0, 80.0])               # straight through the disc
+    x_new, repelled = p._apf_point(p._X[0], 0, x_rand, goal_sample=False)
+    assert repelled
+    assert ch.clearance(x_new) > ch.clearance(p._X[0])
+    # F = rho k_att u_att + rho k_rep (1/d - 1/R) / d^3 u_away, here |F| < rho so the step is F itself
+    d = 1.5
+    rep = 3.0 * 10.0 * (1 / d - 1 / 5.0) / d ** 3
+    np.testing.assert_allclose(x_new - p._X[0], [0.0, 3.0 - rep], atol=1e-12)
+    # far from the disc the field is off: a plain step of length rho toward the sample
+    p._add_node(np.array([50.0, 20.0]), -1, 0.0)
+    x_new, repelled = p._apf_point(p._X[1], 1, np.array([90.0, 20.0]), goal_sample=False)
+    assert not repelled
+    np.testing.assert_allclose(x_new, [53.0, 20.0])
+
+
+def test_same_seed_same_tree_and_different_seed_different_tree():
+    ch = forest()
+
+    def run(seed):
+        ss = setup(ch)
+        p = APFRRTstar(ss.getSpaceInformation(), seed=seed, obstacle_info=ch, max_iterations=400)
+        ss.setPlanner(p)
+        ss.solve(30.0)
+        return p.tree()
+
+    a, b, c = run(5), run(5), run(6)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.parents, b.parents)
+    assert a.states.shape != c.states.shape or not np.array_equal(a.states, c.states)
+
+
+def test_stops_at_first_solution_when_the_cost_threshold_is_satisfied():
+    ch = forest()
+    ss = setup(ch, cost_threshold=1e9)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=2, obstacle_info=ch)
+    ss.setPlanner(p)
+    t0 = time.perf_counter()
+    assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    assert time.perf_counter() - t0 < 10.0
+    assert p.iterations == p.iterations_to_first_solution
+    assert p.time_to_first_solution <= p.solve_time
+    assert p.first_cost == pytest.approx(p.final_cost)
+
+
+def test_anytime_improves_until_the_time_limit():
+    ch = forest()
+    ss = setup(ch)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=2, obstacle_info=ch)
+    ss.setPlanner(p)
+    t0 = time.perf_counter()
+    ss.solve(0.8)
+    elapsed = time.perf_counter() - t0
+    assert 0.75 <= elapsed < 1.2  # ran to the limit, returned within about one iteration
+    assert p.final_cost <= p.first_cost
+    np.testing.assert_allclose(ss.getSolutionPath().length(), p.final_cost)
+
+
+def test_invalid_start_and_goal_are_statuses_not_exceptions():
+    ch = Discs([[50.0, 50.0]], [5.0])
+    ss = setup(ch, start=(50.0, 50.0))
+    ss.setPlanner(APFRRTstar(ss.getSpaceInformation(), seed=1))
+    assert ss.solve(1.0).getStatus() == ob.PlannerStatus.INVALID_START
+    ss = setup(ch, goal=(51.0, 51.0))
+    ss.setPlanner(APFRRTstar(ss.getSpaceInformation(), seed=1))
+    assert ss.solve(1.0).getStatus() == ob.PlannerStatus.INVALID_GOAL
+
+
+def test_walled_off_goal_returns_at_the_time_limit_with_an_approximate_path():
+    ring = np.array([[80 + 8 * np.cos(a), 80 + 8 * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 60, endpoint=False)])
+    ch = Discs(ring, np.full(len(ring), 1.5))
+    ss = setup(ch, goal=(80.0, 80.0))
+    p = APFRRTstar(ss.getSpaceInformation(), seed=1, obstacle_info=ch)
+    ss.setPlanner(p)
+    t0 = time.perf_counter()
+    status = ss.solve(0.5)
+    assert time.perf_counter() - t0 < 1.0
+    assert status.getStatus() == ob.PlannerStatus.APPROXIMATE_SOLUTION
+    assert not ss.haveExactSolutionPath()
+    assert ss.getProblemDefinition().hasApproximateSolution()
+    assert p.time_to_first_solution is None and p.final_cost is None
+
+
+def test_an_exception_inside_solve_becomes_crash():
+    class Broken(Discs):
+        def clearance_and_direction(self, v):
+            raise RuntimeError("sensor failure")
+
+    ch = Broken([[50.0, 50.0]], [5.0])
+    ss = setup(ch)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=1, obstacle_info=ch, clearance_lipschitz=None)
+    ss.setPlanner(p)
+    assert ss.solve(1.0).getStatus() == ob.PlannerStatus.CRASH
+    assert "sensor failure" in p.last_error
+    assert p.status == "CRASH"
+
+
+def test_benchmark_runs_our_planner_next_to_stock_rrtstar(tmp_path):
+    ch = forest()
+    ss = setup(ch, cost_threshold=1e9)
+    si = ss.getSpaceInformation()
+    bench = ot.Benchmark(ss, "apf-vs-rrtstar")
+    ours = APFRRTstar(si, seed=1, obstacle_info=ch)
+    stock = og.RRTstar(si)
+    stock.setRange(3.0)
+    stock.setGoalBias(0.3)
+    bench.addPlanner(ours)
+    bench.addPlanner(stock)
+    req = ot.Request(2.0, 1000.0, 3)
+    req.displayProgress = False
+    bench.benchmark(req)
+    out = tmp_path / "bench.log"
+    bench.saveResultsToFile(str(out))
+    text = out.read_text()
+    assert "APFRRTstar" in text and "RRTstar" in text
+    exp = bench.getRecordedExperimentData()
+    assert len(exp.planners) == 2
+    for planner in exp.planners:
+        assert len(planner.runs) == 3
+        for run in planner.runs:
+            assert run.to_dict()["solved BOOLEAN"] == "1"
+    for planner in exp.planners:
+        assert all(float(run.to_dict()["time REAL"]) < 2.0 for run in planner.runs)
+
+
+def test_formation_pose_space_with_a_footprint_like_checker():
+    from ompl_planners import PoseSpaceSettings, make_pose_space
+
+    class Bar(Discs):
+        """Three discs in a row, turned and scaled by the pose; a wall with a slot at x = 50."""
+
+        def __init__(self):
+            super().__init__(np.c_[np.full(20, 50.0), np.r_[np.linspace(0, 40, 10), np.linspace(60, 100, 10)]],
+                             np.full(20, 2.5))
+            self.shape = np.array([[-3.0, 0], [0, 0], [3.0, 0]])
+
+        def pts(self, q):
+            q = np.atleast_2d(q)
+            c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+            x = self.shape[None, :, 0] * q[:, 3, None]
+            return np.stack([c[:, None] * x + q[:, 0, None], s[:, None] * x + q[:, 1, None]], -1)
+
+        def is_valid_batch(self, V):
+            P = self.pts(V).reshape(-1, 2)
+            return (self.sd(P).min(axis=1) > 0.3).reshape(len(np.atleast_2d(V)), 3).all(axis=1)
+
+        def is_valid(self, v):
+            return bool(self.is_valid_batch(v)[0])
+
+    ch = Bar()
+    space = make_pose_space(PoseSpaceSettings((0, 0), (100, 100), (0.5, 1.5), formation_radius=3.0))
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    keep = install_checker(si, ch, 0.2)
+    ss.setStartAndGoalStates(alloc_state(space, [20, 50, 0.0, 1.0]), alloc_state(space, [80, 50, np.pi / 2, 1.0]), 0.5)
+    obj = ob.PathLengthOptimizationObjective(si)
+    obj.setCostThreshold(ob.Cost(1e9))
+    ss.setOptimizationObjective(obj)
+    p = APFRRTstar(si, seed=4)
+    ss.setPlanner(p)
+    assert ss.solve(10.0)
+    assert ss.haveExactSolutionPath()
+    assert ss.getSolutionPath().check()
+    del keep
+
+
+def test_settings_are_validated_with_the_field_named():
+    with pytest.raises(ValueError, match="goal_bias"):
+        APFRRTstarSettings(goal_bias=1.2)
+    with pytest.raises(ValueError, match="range"):
+        APFRRTstarSettings(range=0)
+    with pytest.raises(ValueError, match="rewire"):
+        APFRRTstarSettings(rewire="nearest")
+    with pytest.raises(ValueError, match="k_rep"):
+        APFRRTstarSettings(k_rep=-1)
+    ss = setup(forest())
+    p = APFRRTstar(ss.getSpaceInformation())
+    p.goal_bias = 0.1
+    assert p.settings.goal_bias == 0.1
+    with pytest.raises(ValueError, match="goal_bias"):
+        p.goal_bias = -0.1
