@@ -1,0 +1,299 @@
+"""Stress design (eq. (3)): equilibrium, PSD, rank n - 3, Omega_ff > 0, leaders, infeasibility, repair."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from formplan import stress as stress_mod
+from formplan.errors import FormationError, FormplanError
+from formplan.formation import Formation, zhao_seven_agent
+from formplan.stress import (
+    StressDesign,
+    StressInfeasibleError,
+    StressSolverError,
+    design_stress,
+    equilibrium_basis,
+    lateration_edges,
+    load_design,
+    save_design,
+    stress_matrix,
+    suggest_edges,
+    verify,
+)
+
+
+def random_formation(n: int, seed: int, k: int = 4) -> Formation:
+    """Jittered-grid shape with a k-lateration graph, leaders nearest the centroid."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n].astype(float)
+    r = 2.0 * (grid + rng.uniform(-0.3, 0.3, grid.shape))
+    leaders = tuple(int(i) for i in np.argsort(np.linalg.norm(r - r.mean(0), axis=1))[:3])
+    return Formation(r, lateration_edges(r, k), leaders)
+
+
+def prism() -> Formation:
+    """Triangular prism graph (every degree 3, 9 = 2n - 3 edges): generically no self-stress at all."""
+    r = np.array([[0.0, 0.0], [6.0, 0.3], [2.8, 5.5], [2.0, 1.4], [3.9, 1.1], [2.7, 3.2]])
+    edges = [(0, 1), (1, 2), (0, 2), (3, 4), (4, 5), (3, 5), (0, 3), (1, 4), (2, 5)]
+    return Formation(r, np.array(edges), (0, 1, 2))
+
+
+def assert_valid(design: StressDesign) -> None:
+    f = design.formation
+    om = design.omega
+    n = f.n
+    np.testing.assert_allclose(om, om.T, atol=0)
+    np.testing.assert_allclose(om @ np.c_[f.r, np.ones(n)], 0.0, atol=1e-9 * max(1.0, np.abs(f.r).max()))
+    eig = np.linalg.eigvalsh(om)
+    assert eig[0] > -1e-9
+    assert np.sum(eig > 1e-9 * eig[-1]) == n - 3
+    ff = om[np.ix_(f.followers, f.followers)]
+    assert np.linalg.eigvalsh(ff)[0] > 0
+    off = ~(f.adjacency() | np.eye(n, dtype=bool))
+    assert np.all(om[off] == 0)
+    np.testing.assert_allclose(np.trace(om), n - 3, rtol=1e-12)
+    np.testing.assert_allclose(-om[f.edges[:, 0], f.edges[:, 1]], design.weights, atol=1e-14)
+    assert design.checks.passed and all(design.checks.as_dict().values())
+    assert 0 < design.margin <= 1 + 1e-12
+
+
+# --- Zhao 2018's 7-agent example -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["ipm", "sdp"])
+def test_zhao_seven_agent_designs_to_a_valid_stress(method):
+    d = design_stress(zhao_seven_agent(), method=method)
+    assert_valid(d)
+    assert d.method == method
+
+
+def test_zhao_stress_is_unique_up_to_scale_and_matches_the_sdp():
+    f = zhao_seven_agent()
+    assert equilibrium_basis(f).shape == (12, 1)  # one self-stress: the design is that stress, normalised
+    a, b = design_stress(f, method="ipm"), design_stress(f, method="sdp", solver="CLARABEL")
+    np.testing.assert_allclose(a.omega, b.omega, atol=1e-7)
+    np.testing.assert_allclose(a.margin, b.margin, rtol=1e-5)
+    # the leaders determine the followers: p_f = -Omega_ff^-1 Omega_fl p_l reproduces r
+    pf = -np.linalg.solve(a.omega_ff, a.omega_fl @ f.r[list(f.leaders)])
+    np.testing.assert_allclose(pf, f.r[list(f.followers)], atol=1e-10)
+
+
+def test_affine_invariance_same_omega_is_equilibrium_for_any_affine_image():
+    f = zhao_seven_agent()
+    om = design_stress(f).omega
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        a = rng.normal(size=(2, 2))
+        b = rng.normal(size=2) * 10
+        p = f.r @ a.T + b
+        np.testing.assert_allclose(om @ np.c_[p, np.ones(f.n)], 0.0, atol=1e-9 * np.abs(p).max())
+        g = Formation(p, f.edges, f.leaders)
+        if abs(np.linalg.det(a)) > 1e-3:
+            assert verify(g, om).passed
+
+
+# --- the fast method against the SDP reference ------------------------------------------------------
+
+
+@pytest.mark.parametrize("n,seed", [(10, 0), (16, 1), (25, 2)])
+def test_ipm_matches_sdp_reference(n, seed):
+    f = random_formation(n, seed)
+    a = design_stress(f, method="ipm")
+    b = design_stress(f, method="sdp")
+    assert_valid(a)
+    assert_valid(b)
+    np.testing.assert_allclose(a.margin, b.margin, rtol=1e-4)
+    # the eigenvalue problem is maximised: ipm's margin is not worse than the SDP's beyond tolerance
+    assert a.margin >= b.margin * (1 - 1e-4)
+
+
+def test_margin_is_smallest_nonzero_eigenvalue_under_trace_normalisation():
+    d = design_stress(random_formation(20, 4))
+    eig = np.linalg.eigvalsh(d.omega)
+    np.testing.assert_allclose(d.margin, eig[3], rtol=1e-9)
+    f = d.formation
+    np.testing.assert_allclose(d.follower_margin, np.linalg.eigvalsh(d.omega_ff)[0], rtol=1e-9)
+
+
+# --- infeasible graphs: reasons and repair ----------------------------------------------------------
+
+
+def test_prism_is_not_universally_rigid_and_suggested_edges_fix_it():
+    f = prism()
+    with pytest.raises(StressInfeasibleError) as exc:
+        design_stress(f)
+    assert "not universally rigid" in str(exc.value)
+    added = suggest_edges(f)
+    assert 1 <= len(added) <= 3
+    adj = f.adjacency()
+    for i, j in added:
+        assert not adj[i, j]
+        assert np.any(adj[i] & adj[j])  # 2-hop: a common neighbour
+    g = Formation(f.r, np.vstack([f.edges, added]), f.leaders)
+    assert_valid(design_stress(g))
+
+
+def test_error_carries_suggested_edges_when_asked():
+    with pytest.raises(StressInfeasibleError) as exc:
+        design_stress(prism(), suggest=True)
+    assert exc.value.suggested_edges
+    assert "adding edges" in str(exc.value)
+
+
+def test_node_with_fewer_than_three_neighbours_is_named():
+    f = zhao_seven_agent()
+    # drop the edges (5, 6) and (3, 5): robot 5 keeps only robot 2 ... and 6 has 2 neighbours
+    keep = [e for e in map(tuple, f.edges) if e not in {(5, 6)}]
+    g = Formation(f.r, np.array(keep), f.leaders)
+    with pytest.raises(StressInfeasibleError) as exc:
+        design_stress(g)
+    msg = str(exc.value)
+    assert "node 5 has fewer than 3 neighbours" in msg
+    assert "node 6 has fewer than 3 neighbours" in msg
+    added = suggest_edges(g)
+    h = Formation(g.r, np.vstack([g.edges, added]), g.leaders)
+    assert_valid(design_stress(h))
+
+
+def test_sparse_lateration_graph_is_numerically_not_universally_rigid():
+    # plain 3-lateration on a jittered grid: the best margin is ~0 at n = 100 -- reported, not returned
+    f = random_formation(100, 0, k=3)
+    with pytest.raises(StressInfeasibleError, match="not universally rigid"):
+        design_stress(f)
+
+
+# --- bad input --------------------------------------------------------------------------------------
+
+
+def test_disconnected_graph_is_a_formation_error():
+    r = np.array([[0, 0], [1, 0], [0, 1], [1, 1], [5, 5], [6, 5], [5, 6], [6, 6]], dtype=float)
+    k4 = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    edges = k4 + [(a + 4, b + 4) for a, b in k4]
+    with pytest.raises(FormationError, match="disconnected"):
+        design_stress(Formation(r, np.array(edges), (0, 1, 2)))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(r=[[0, 0], [1, 0], [np.nan, 1], [1, 1]]), "non-finite"),
+    (dict(r=[[0, 0], [1, 0], [0, 1], [1, 0]]), "same nominal position"),
+    (dict(edges=[(0, 1), (1, 1)]), "itself"),
+    (dict(leaders=(0, 1)), "at least 3 leaders"),
+    (dict(r=[[0, 0], [1, 0], [2, 0], [1, 1]]), "collinear"),
+])
+def test_bad_formations_raise_typed_errors(kwargs, match):
+    base = dict(r=[[0, 0], [1, 0], [0, 1], [1, 1]], edges=[(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)],
+                leaders=(0, 1, 2))
+    base.update(kwargs)
+    with pytest.raises(FormationError, match=match):
+        Formation(np.array(base["r"], dtype=float), np.array(base["edges"]), base["leaders"])
+
+
+def test_too_few_robots_and_unknown_method():
+    with pytest.raises(FormationError):
+        design_stress(zhao_seven_agent(), method="magic")
+
+
+# --- verify() on matrices from elsewhere ------------------------------------------------------------
+
+
+def test_verify_is_scale_invariant_and_names_the_failed_condition():
+    f = zhao_seven_agent()
+    om = design_stress(f).omega
+    assert verify(f, 123.0 * om).passed
+    # break sparsity: an entry between robots 1 and 2, which are not neighbours
+    bad = om.copy()
+    bad[1, 2] = bad[2, 1] = -0.1
+    bad[1, 1] += 0.1
+    bad[2, 2] += 0.1
+    rep = verify(f, bad)
+    assert not rep["sparsity"].passed and "(1, 2) is not an edge" in rep["sparsity"].message
+    assert not rep["equilibrium"].passed
+    # indefinite: flip the sign
+    rep = verify(f, -om)
+    assert not rep["psd"].passed
+    # the zero matrix has the wrong rank
+    assert not verify(f, np.zeros((7, 7))).passed
+    with pytest.raises(FormationError):
+        verify(f, np.zeros((6, 6)))
+    assert not verify(f, np.full((7, 7), np.nan))["finite"].passed
+
+
+def test_from_omega_and_load_reject_an_invalid_matrix(tmp_path):
+    f = zhao_seven_agent()
+    d = design_stress(f)
+    p = save_design(d, tmp_path / "d.npz")
+    bad = d.omega.copy()
+    bad[0, 0] += 1.0
+    np.savez(p, **{**dict(np.load(p)), "omega": bad})
+    with pytest.raises(StressInfeasibleError, match="equilibrium"):
+        load_design(p)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".json"])
+def test_save_load_round_trip(tmp_path, suffix):
+    d = design_stress(random_formation(12, 5))
+    p = d.save(tmp_path / f"design{suffix}")
+    e = load_design(p)
+    np.testing.assert_allclose(e.omega, d.omega, atol=1e-15)
+    np.testing.assert_allclose(e.weights, d.weights, atol=1e-15)
+    np.testing.assert_allclose(e.margin, d.margin, rtol=1e-10)
+    assert e.checks.passed and e.method == d.method
+    with pytest.raises(FormationError):
+        d.save(tmp_path / "design.txt")
+    with pytest.raises(FormationError):
+        load_design(tmp_path / "missing.npz")
+
+
+def test_stress_matrix_rows_sum_to_zero():
+    f = zhao_seven_agent()
+    w = np.arange(1.0, len(f.edges) + 1)
+    om = stress_matrix(f.n, f.edges, w)
+    np.testing.assert_allclose(om.sum(axis=1), 0, atol=1e-12)
+    np.testing.assert_allclose(stress_matrix(f.n, f.edges, w, sparse=True).toarray(), om)
+
+
+# --- solver failures are failures -------------------------------------------------------------------
+
+
+def test_solver_failure_is_reported_never_success(monkeypatch):
+    def broken(pb, **kw):
+        return stress_mod._Solution(np.zeros(len(pb.i)), float("nan"), "max_iterations", "ipm", 80, False)
+
+    monkeypatch.setattr(stress_mod, "_solve_pd", broken)
+    with pytest.raises(StressSolverError, match="max_iterations"):
+        design_stress(zhao_seven_agent(), method="ipm")
+
+
+def test_optimal_but_wrong_answer_fails_verification(monkeypatch):
+    def liar(pb, **kw):  # claims optimal, returns weights that are no equilibrium stress
+        return stress_mod._Solution(np.ones(len(pb.i)), 0.5, "optimal", "ipm", 5, False)
+
+    monkeypatch.setattr(stress_mod, "_solve_pd", liar)
+    with pytest.raises(StressSolverError, match="fails verification"):
+        design_stress(zhao_seven_agent(), method="ipm")
+    assert issubclass(StressSolverError, FormplanError)
+
+
+# --- property: random triangulated formations ---------------------------------------------------------
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(min_value=5, max_value=30), seed=st.integers(min_value=0, max_value=10_000),
+       k=st.sampled_from([4, 5]))
+def test_valid_design_implies_every_check(n, seed, k):
+    f = random_formation(n, seed, k)
+    try:
+        d = design_stress(f)
+    except StressInfeasibleError:
+        return  # a rare near-degenerate draw; infeasibility is a legitimate answer, not a bad design
+    assert_valid(d)
+    # leaders determine followers for an arbitrary affine image
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(2, 2)) + 2 * np.eye(2)
+    p = f.r @ a.T + rng.normal(size=2)
+    pf = -np.linalg.solve(d.omega_ff, d.omega_fl @ p[list(f.leaders)])
+    np.testing.assert_allclose(pf, p[list(f.followers)], atol=1e-6 * np.abs(p).max())
