@@ -63,6 +63,7 @@ _BACKENDS = ("osqp", "casadi")
 _POLYGONS = ("inscribed", "circumscribed")
 _WARM = ("shift", "previous", "none")
 _V_INF = 1e6  # [m/s] stand-in for an infinite speed limit
+_OSQP_OK = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 
 
 def polygon_tolerance(sides: int, polygon: str = "inscribed") -> float:
@@ -262,9 +263,12 @@ class FormationMPC:
 
     Examples
     --------
+    >>> import numpy as np
     >>> mpc = FormationMPC(np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]]))
     >>> ref = np.tile([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]], (20, 1, 1))
-    >>> u = mpc.make_step(np.zeros((3, 2)) + ref[0], ref, 1.0)
+    >>> u = mpc.make_step(ref[0], ref, 1.0)    # at rest on the reference
+    >>> bool(np.allclose(u, 0.0, atol=1e-3))
+    True
     """
 
     def __init__(self, leader_shape: np.ndarray, settings: MPCSettings | None = None) -> None:
@@ -350,6 +354,9 @@ class FormationMPC:
         self._P, self._A = P, A
         self._nz, self._nc, self._m = nz, A.shape[0], m
         self._rows = (N * m, N * nl * Ms, N * nl * Ma)     # dynamics, speed, acceleration blocks
+        w_step = np.full(N, st.q_track)
+        w_step[-1] *= st.terminal_weight
+        self._w_ref = np.repeat(w_step, m)                  # tracking weight per reference entry
         self._perm_x, self._perm_y = self._shift_permutations()
 
         if st.backend == "osqp":
@@ -468,31 +475,32 @@ class FormationMPC:
         if u_prev is not None:
             self._u_prev = self._as_leaders(u_prev, "u_prev")
         theta = self._theta(x0, ref_window, v_limit_window, self._u_prev)
-        x0 = theta[:self._m].reshape(self.n_leaders, 2)
+        N, nl, m = self.settings.horizon, self.n_leaders, self._m
         if self.settings.backend == "osqp":
             v = self._theta_map @ theta + self._theta_offset
             nz, nc = self._nz, self._nc
-            q, lo, hi = v[:nz], v[nz:nz + nc], v[nz + nc:]
-        if self.settings.backend == "osqp":
-            z, y, status, ok, iters, obj = self._solve_osqp(q, lo, hi)
+            z, y, status, ok, iters, obj = self._solve_osqp(v[:nz], v[nz:nz + nc], v[nz + nc:])
+            if ok:                                 # OSQP drops the constant; CasADi's f keeps it
+                obj += self._cost_constant(theta)
         else:
             z, y, status, ok, iters, obj = self._solve_casadi(theta)
 
-        N, nl = self.settings.horizon, self.n_leaders
-        if ok and self.settings.backend == "osqp":
-            obj += self._cost_constant(theta)      # OSQP drops the constant; CasADi's f keeps it
         if ok:
-            u_plan = z[:N * 2 * nl].reshape(N, nl, 2)
+            u_plan = z[:N * m].reshape(N, nl, 2)
             self._plan, self._plan_age = u_plan, 0
-            self._x_ws, self._y_ws = (self._ca_ws if self.settings.backend == "casadi" else (z, y))
-            u, fallback = u_plan[0].copy(), False
+            self._x_ws, self._y_ws = y if self.settings.backend == "casadi" else (z, y)
+            fallback = False
         else:
             self.n_fallbacks += 1
             fallback, obj = True, float("nan")
             u_plan = self._fallback_plan()
-            u = u_plan[0].copy()
             self._x_ws = self._y_ws = None     # a failed iterate is a poor guess
-        p_pred = np.concatenate([x0[None], x0[None] + self.settings.dt * np.cumsum(u_plan, axis=0)])
+        u = u_plan[0].copy()
+        p_pred = np.empty((N + 1, nl, 2))
+        p_pred[0] = theta[:m].reshape(nl, 2)
+        np.cumsum(u_plan, axis=0, out=p_pred[1:])
+        p_pred[1:] *= self.settings.dt
+        p_pred[1:] += p_pred[0]
         self._u_prev = u
         return StepResult(u=u, status=status, success=ok, fallback=fallback, iterations=iters,
                           solve_time=time.perf_counter() - t_start, u_plan=u_plan, p_pred=p_pred,
@@ -522,16 +530,16 @@ class FormationMPC:
         th[m:2 * m] = (self._u_prev if u_prev is None else u_prev).ravel()
         th[2 * m:2 * m + N * m] = ref.ravel()
         # An infinite limit means no bound; a huge finite one keeps OSQP's scaling sane.
-        th[2 * m + N * m:].reshape(N, nl)[:] = np.clip(vl, 0.0, _V_INF)
+        th[2 * m + N * m:].reshape(N, nl)[:] = vl
+        np.minimum(th[2 * m + N * m:], _V_INF, out=th[2 * m + N * m:])
+        np.maximum(th[2 * m + N * m:], 0.0, out=th[2 * m + N * m:])
         return th
 
     def _cost_constant(self, theta: np.ndarray) -> float:
         """``J`` at ``z = 0``: the tracking and input-rate terms of the reference and ``u_prev``."""
-        st, N, m = self.settings, self.settings.horizon, self._m
-        ref = theta[2 * m:2 * m + N * m].reshape(N, m)
-        w = np.full(N, st.q_track)
-        w[-1] *= st.terminal_weight
-        return float(w @ np.einsum("ki,ki->k", ref, ref) + st.r_rate * theta[m:2 * m] @ theta[m:2 * m])
+        m = self._m
+        ref, up = theta[2 * m:2 * m + self._w_ref.size], theta[m:2 * m]
+        return float(self._w_ref @ (ref * ref) + self.settings.r_rate * (up @ up))
 
     def _warm_guess(self):
         if self._x_ws is None or self.settings.warm_start == "none":
@@ -559,8 +567,7 @@ class FormationMPC:
             sol = self._solver.solve(raise_error=False)
             info = sol.info
         z = np.array(sol.x)
-        ok = info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        ok = ok and bool(np.all(np.isfinite(z)))
+        ok = info.status_val in _OSQP_OK and math.isfinite(z.sum())
         return z, np.array(sol.y), str(info.status), ok, int(info.iter), float(info.obj_val)
 
     def _solve_casadi(self, theta):
@@ -582,8 +589,7 @@ class FormationMPC:
         z = np.array(out[0].nonzeros())
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))
         # Keep z and lam_g as DM for the next warm start (no numpy round trip).
-        self._ca_ws = (out[0], out[4])
-        return z, out[4], status, ok, int(stats.get("iter_count", -1)), float(out[1])
+        return z, (out[0], out[4]), status, ok, int(stats.get("iter_count", -1)), float(out[1])
 
     def _fallback_plan(self) -> np.ndarray:
         """Last feasible plan shifted by one step more; a braking stop when none is left."""

@@ -285,7 +285,8 @@ class TimedReference:
         """
         return np.interp(np.asarray(t, dtype=float), self.t, self.velocity_limit)
 
-    def window(self, t0: float, horizon: int, dt: float, indices=None) -> tuple[np.ndarray, np.ndarray]:
+    def window(self, t0: float, horizon: int, dt: float, indices=None,
+               headroom: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """Reference window for an MPC at ``t0 + dt * (1..horizon)``.
 
         Parameters
@@ -298,16 +299,23 @@ class TimedReference:
             Step [s].
         indices : sequence of int, optional
             Robots to return (the leaders); all by default.
+        headroom : float
+            Factor (>= 1 in practice) on the speed limit.  A tracking controller
+            needs some speed above the reference's to catch up after a
+            disturbance: time the reference with ``v_max`` a little below the
+            robots' top speed and pass ``headroom = top speed / v_max``.
 
         Returns
         -------
         targets : (N, m, 2) array
             Target positions [m].
         speed_limit : (N,) array
-            Speed limit at the same times [m/s].
+            ``headroom`` times :meth:`speed_limit` at the same times [m/s].
         """
+        if not headroom > 0:
+            raise ValueError(f"headroom must be positive, got {headroom!r}")
         times = t0 + dt * np.arange(1, horizon + 1)
-        return self.targets(times, indices), self.speed_limit(times)
+        return self.targets(times, indices), headroom * self.speed_limit(times)
 
     def _shape(self, indices, shape) -> np.ndarray:
         r = self.shape if shape is None else np.asarray(shape, dtype=float)

@@ -229,3 +229,23 @@ def test_window_for_the_mpc():
     assert targets.shape == (20, 3, 2) and vlim.shape == (20,)
     np.testing.assert_allclose(targets, ref.targets(times)[:, :3])
     np.testing.assert_allclose(vlim, ref.speed_limit(times))
+
+
+def test_window_headroom_scales_the_speed_limit():
+    pos, heading, scale = s_curve(100)
+    ref = time_parameterize(pos, heading, scale, PAPER_SHAPE, TimingLimits(v_max=0.9))
+    _, v1 = ref.window(2.0, 10, 0.1)
+    _, v2 = ref.window(2.0, 10, 0.1, headroom=1 / 0.9)
+    np.testing.assert_allclose(v2, v1 / 0.9)
+    with pytest.raises(ValueError, match="headroom"):
+        ref.window(2.0, 10, 0.1, headroom=0.0)
+
+
+def test_moving_start_and_end():
+    """Without rest constraints the path starts and ends at the velocity limit."""
+    k = 101
+    pos = np.c_[np.linspace(0.0, 10.0, k), np.zeros(k)]
+    lim = TimingLimits(v_max=2.0, a_max=1.0, a_lat_max=math.inf, scale_rate_max=math.inf,
+                       start_at_rest=False, end_at_rest=False)
+    ref = time_parameterize(pos, np.zeros(k), np.ones(k), np.zeros((1, 2)), lim)
+    assert ref.total_time == pytest.approx(5.0, rel=1e-9)
