@@ -1,0 +1,823 @@
+"""The closed loop: the paper's mission simulated step by step (Sec. 4, Figs. 7-10).
+
+Each step of ``dt`` (0.05 s) reads like the STYLE's three lines, one named object per stage::
+
+    u_l = leaders(t, p[L])                         # MPC (or the baseline tracker) -> leader velocities
+    v_f = followers(p, messages)                   # eq. (5), neighbours' last messages only
+    q, v = robots.step(q, v_cmd, dt)               # eq. (1): inverse kinematics, motor limits, integration
+    reading = detectors.read(p, dt)                # Poisson counts -> dose rates
+    estimate = estimator.update()                  # live Poisson-MLE of the source
+
+The leaders are re-planned every ``control_dt`` (0.1 s) and hold their command in between.
+
+Reference and timing
+--------------------
+The robots start where the scenario puts them (the paper's scattered start), not in formation. The
+reference holds the start pose for ``hold_time`` seconds while they assemble, then follows the
+timed pose path: ``p*(t) = A(t - t_hold) r + b(t - t_hold)`` (eq. 4, ``r`` the centred nominal
+shape). Two modes (``speed_limits``):
+
+* **speed-limited** (ours): the path is timed by :func:`mpc.time_parameterize` under *every*
+  robot's speed, lateral acceleration and scaling-rate limits, at ``reference_speed`` times
+  ``v_max`` so the robots keep headroom to correct; the leaders run the CasADi/OSQP
+  :class:`mpc.FormationMPC` with the reference's time-varying speed limit;
+* **baseline** (the paper's setup): the formation *centre* moves at ``v_max`` with no turn or scale
+  limits (robots outside a turn or a growing formation would need more than ``v_max``), and the leaders run a plain proportional tracker
+  ``u = pdot* + k_p (p* - p)`` with only the global speed cap ``v_max``.
+
+Every robot's commanded velocity is capped at ``v_max`` (the robot's top speed, direction kept)
+before the inverse kinematics, whose motor-rate limit then applies on top.
+
+Metrics (DESIGN.md, one definition everywhere)
+----------------------------------------------
+tracking error ``max_i |p_i - p*_i|`` (and the RMS over robots) against the timed reference; the
+convergence time is the first time after which that error stays below 0.5 m for at least 5 s;
+"after convergence" is ``t`` greater than it. Clearance is the smallest sphere-to-obstacle signed
+distance, robot-robot distance the smallest centre distance (contact below ``2 R``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+from scipy.spatial.distance import pdist
+
+from formplan.errors import FormplanError
+from formplan.follower import FollowerLaw
+from formplan.formation import Formation
+from formplan.kinematics import SphericalRobot
+from formplan.radiation import (DetectorSpec, Detectors, EstimatorSettings, RadiationField, SourceEstimator)
+from mpc import FormationMPC, MPCSettings, TimedReference, TimingLimits, time_parameterize
+
+__all__ = [
+    "SimulationSettings",
+    "FormationReference",
+    "time_reference",
+    "MPCLeaders",
+    "ProportionalLeaders",
+    "SphericalRobots",
+    "Simulator",
+    "SimulationResult",
+    "SimulationMetrics",
+    "convergence_time",
+    "compute_metrics",
+    "simulate",
+]
+
+
+class SimulationError(FormplanError, ValueError):
+    """Simulation settings or inputs that cannot be used."""
+
+
+# ------------------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Settings of the closed loop, checked when built (defaults: the scenario's ``control``).
+
+    Parameters
+    ----------
+    dt:
+        Simulation step [s].
+    control_dt:
+        Leader controller (MPC) step [s]; a multiple of ``dt``.
+    horizon:
+        MPC horizon [steps of ``control_dt``].
+    v_max:
+        Every robot's top speed [m/s].
+    a_max:
+        Tangential acceleration limit [m/s²] (timing and the MPC).
+    a_lat_max:
+        Lateral acceleration limit [m/s²] of every robot in turns (timing).
+    scale_rate_max:
+        Largest scaling rate [1/s] (timing).
+    gain:
+        Follower gain ``k`` of eq. (5) [1/s] (the paper: 1).
+    motor_rate_max:
+        Largest motor rate ``|beta_dot|``, ``|phi_dot|`` [rad/s].
+    speed_limits:
+        True: speed-limited timing + MPC; False: the paper's baseline (see the module docstring).
+    duration_max:
+        Hard stop [s].
+    hold_time:
+        The reference holds the start pose this long while the scattered robots assemble [s].
+    reference_speed:
+        The reference is timed at this fraction of ``v_max`` (the rest is headroom to correct).
+    tail_time:
+        Simulated time after the reference ends (formation settles at the goal) [s].
+    tracker_gain:
+        ``k_p`` [1/s] of the baseline proportional leader tracker.
+    estimate_interval:
+        Source estimate refinement period [s].
+    converge_threshold, converge_window:
+        Convergence: error below ``converge_threshold`` [m] for ``converge_window`` [s].
+    robot_radius:
+        Radius ``R`` of the spheres [m] (eq. 1 and contact); ``None`` = the formation's.
+    seed:
+        Seed of the detectors' Poisson generator.
+    message_rounds:
+        Neighbour message exchanges per step (eq. 5 evaluated once per exchange). Each is one Jacobi
+        sweep of the followers' velocity system; with paper-plant's stress matrix a sweep contracts
+        only by 0.93, so one exchange per 0.05 s step lags the centralised velocities enough to
+        cause 0.4 m errors in turns (measured); 4 exchanges (80 Hz messaging) bring that under 0.1 m.
+    follower_mode:
+        ``"distributed"`` (neighbour messages only) or ``"centralised"`` (the reference solve).
+    mpc_q_track, mpc_r_rate, mpc_terminal_weight, mpc_accel_factor:
+        MPC tracking weight, input-rate weight, terminal multiplier, and its acceleration bound as a
+        multiple of ``a_max`` (the reference is timed at ``reference_speed * a_max``; the rest lets the
+        leaders correct).
+    """
+
+    dt: float = 0.05
+    control_dt: float = 0.1
+    horizon: int = 20
+    v_max: float = 1.0
+    a_max: float = 0.5
+    a_lat_max: float = 0.3
+    scale_rate_max: float = 0.05
+    gain: float = 1.0
+    motor_rate_max: float = 10.0
+    speed_limits: bool = True
+    duration_max: float = 600.0
+    hold_time: float = 10.0
+    reference_speed: float = 0.8
+    tail_time: float = 5.0
+    tracker_gain: float = 1.0
+    estimate_interval: float = 1.0
+    converge_threshold: float = 0.5
+    converge_window: float = 5.0
+    robot_radius: float | None = None
+    seed: int = 0
+    message_rounds: int = 4
+    mpc_q_track: float = 10.0
+    mpc_r_rate: float = 1e-3
+    mpc_terminal_weight: float = 1.0
+    mpc_accel_factor: float = 2.0
+    follower_mode: str = "distributed"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("speed_limits", "robot_radius", "seed", "horizon", "message_rounds", "follower_mode"):
+                continue
+            if f.name in ("mpc_r_rate",) and v == 0:
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise SimulationError(f"simulation.{f.name}: must be a finite number, got {v!r}")
+            if f.name in ("hold_time", "tail_time"):
+                if v < 0:
+                    raise SimulationError(f"simulation.{f.name}: must be >= 0, got {v}")
+            elif v <= 0:
+                raise SimulationError(f"simulation.{f.name}: must be positive, got {v}")
+        if not (isinstance(self.horizon, int) and self.horizon >= 1):
+            raise SimulationError(f"simulation.horizon: must be an integer >= 1, got {self.horizon!r}")
+        if not 0 < self.reference_speed <= 1:
+            raise SimulationError(f"simulation.reference_speed: must lie in (0, 1], got {self.reference_speed}")
+        ratio = self.control_dt / self.dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise SimulationError(f"simulation.control_dt: {self.control_dt} s must be a multiple of dt = {self.dt} s")
+        if not (isinstance(self.message_rounds, int) and self.message_rounds >= 1):
+            raise SimulationError(f"simulation.message_rounds: must be an integer >= 1, got {self.message_rounds!r}")
+        if self.follower_mode not in ("distributed", "centralised"):
+            raise SimulationError(f"simulation.follower_mode: expected 'distributed' or 'centralised', got {self.follower_mode!r}")
+        if self.robot_radius is not None and not self.robot_radius > 0:
+            raise SimulationError(f"simulation.robot_radius: must be positive, got {self.robot_radius}")
+
+    @classmethod
+    def from_scenario(cls, scenario, **overrides: Any) -> "SimulationSettings":
+        """Settings from a scenario's ``control`` section, with keyword overrides."""
+        c = scenario.control
+        kw = {k: getattr(c, k) for k in ("dt", "control_dt", "horizon", "v_max", "a_max", "a_lat_max",
+                                         "scale_rate_max", "gain", "motor_rate_max", "speed_limits",
+                                         "duration_max")}
+        kw["robot_radius"] = scenario.formation.robot_radius
+        kw.update(overrides)
+        return cls(**kw)
+
+    @property
+    def control_every(self) -> int:
+        """Simulation steps per control step."""
+        return int(round(self.control_dt / self.dt))
+
+
+# ------------------------------------------------------------------------------------- reference
+class FormationReference:
+    """The timed reference ``p*(t)`` of eq. (4), with the start pose held for ``hold`` seconds.
+
+    Parameters
+    ----------
+    timed:
+        The time-parameterised pose path (:class:`mpc.TimedReference`).
+    shape:
+        ``(n, 2)`` the nominal shape ``r`` the targets map (centred) [m].
+    hold:
+        Seconds the start pose is held before the path starts [s].
+    limit_scale:
+        The MPC's speed limit is ``timed.speed_limit / limit_scale`` (capped at ``v_cap``): the
+        reference was timed at ``limit_scale * v_max`` and the rest is headroom.
+    v_cap:
+        The robots' top speed [m/s].
+    """
+
+    def __init__(self, timed: TimedReference, shape: np.ndarray, hold: float = 0.0, limit_scale: float = 1.0,
+                 v_cap: float = np.inf) -> None:
+        self.timed = timed
+        self.shape = np.asarray(shape, float)
+        self.hold = float(hold)
+        self.limit_scale = float(limit_scale)
+        self.v_cap = float(v_cap)
+
+    @property
+    def end_time(self) -> float:
+        """Time the reference reaches the goal [s]."""
+        return self.hold + self.timed.total_time
+
+    def _tau(self, t):
+        return np.asarray(t, float) - self.hold
+
+    def targets(self, t, indices=None) -> np.ndarray:
+        """``(..., m, 2)`` targets ``p*(t)`` [m] (eq. 4)."""
+        return self.timed.targets(self._tau(t), indices, shape=self.shape if indices is None else self.shape[indices])
+
+    def velocities(self, t, indices=None) -> np.ndarray:
+        """``(..., m, 2)`` target velocities ``A_dot r + b_dot`` [m/s]."""
+        r = self.shape if indices is None else self.shape[indices]
+        return self.timed.target_velocities(self._tau(t), shape=r)
+
+    def centre(self, t) -> np.ndarray:
+        """``(..., 2)`` ``b(t)`` [m]."""
+        return self.timed.b(self._tau(t))
+
+    def speed_limit(self, t) -> np.ndarray:
+        """``(...,)`` per-robot speed bound for the controller [m/s]."""
+        return np.minimum(self.timed.speed_limit(self._tau(t)) / self.limit_scale, self.v_cap)
+
+
+def _resample(path: np.ndarray, step: float) -> np.ndarray:
+    """Linear resampling of a pose polyline so consecutive centres are at most ``step`` apart."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:]):
+        d = b - a
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        k = max(1, int(math.ceil(np.linalg.norm(d[:2]) / step)))
+        s = np.arange(1, k + 1)[:, None] / k
+        out.append(a + s * d)
+    return np.concatenate(out)
+
+
+def time_reference(path: np.ndarray, formation: Formation, settings: SimulationSettings,
+                   limited: bool | None = None, resample_step: float = 0.25) -> FormationReference:
+    """Time a pose path for the closed loop (speed-limited or the paper's baseline).
+
+    Parameters
+    ----------
+    path:
+        ``(K, 4)`` or ``(K, 5)`` poses ``[x, y, heading, scale(, scale_y)]`` (the smoothed path).
+    formation:
+        Its centred nominal shape is the reference's ``r``.
+    settings:
+        Limits and mode.
+    limited:
+        Override ``settings.speed_limits``.
+    resample_step:
+        Sparse waypoint paths are resampled linearly to this spacing [m] first.
+    """
+    p = np.asarray(path, float)
+    if p.ndim != 2 or p.shape[1] not in (4, 5) or len(p) < 2:
+        raise SimulationError(f"path: expected (K, 4) or (K, 5) poses with K >= 2, got shape {p.shape}")
+    seg = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    if seg.max(initial=0.0) > resample_step * 1.5:
+        p = _resample(p, resample_step)
+    limited = settings.speed_limits if limited is None else limited
+    shape = formation.r_centered
+    v_ref = settings.reference_speed * settings.v_max
+    scale_y = p[:, 4] if p.shape[1] == 5 else None
+    if limited:
+        lim = TimingLimits(v_max=v_ref, a_max=settings.a_max * settings.reference_speed,
+                           a_lat_max=settings.a_lat_max * settings.reference_speed,
+                           scale_rate_max=settings.scale_rate_max)
+        timed = time_parameterize(p[:, :2], p[:, 2], p[:, 3], shape, lim, scale_y=scale_y)
+        return FormationReference(timed, shape, settings.hold_time, settings.reference_speed, settings.v_max)
+    # the paper's setup: only the centre's speed is limited; turns and scaling are not
+    lim = TimingLimits(v_max=settings.v_max, a_max=settings.a_max, a_lat_max=math.inf, scale_rate_max=math.inf)
+    timed = time_parameterize(p[:, :2], p[:, 2], p[:, 3], np.zeros((1, 2)), lim, scale_y=scale_y)
+    return FormationReference(timed, shape, settings.hold_time, 1.0, settings.v_max)
+
+
+# ------------------------------------------------------------------------------------- leaders
+class MPCLeaders:
+    """Leader velocities from the formation MPC (built once; OSQP each control step).
+
+    Parameters
+    ----------
+    reference:
+        The timed reference.
+    formation:
+        Leaders and shape.
+    settings:
+        Horizon, control step, limits.
+    """
+
+    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings) -> None:
+        self.reference = reference
+        self.leaders = np.array(formation.leaders)
+        self.horizon = settings.horizon
+        self.dt = settings.control_dt
+        self.mpc = FormationMPC(reference.shape[self.leaders],
+                                MPCSettings(horizon=settings.horizon, dt=settings.control_dt, v_max=settings.v_max,
+                                            a_max=settings.a_max * settings.mpc_accel_factor,
+                                            q_track=settings.mpc_q_track, r_rate=settings.mpc_r_rate,
+                                            terminal_weight=settings.mpc_terminal_weight))
+        self._offsets = self.dt * np.arange(1, self.horizon + 1)
+
+    def __call__(self, t: float, p_leaders: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``(n_l, 2)`` velocity command [m/s] and whether the MPC fell back."""
+        times = t + self._offsets
+        ref = self.reference.targets(times, self.leaders)
+        res = self.mpc.step(p_leaders, ref, self.reference.speed_limit(times))
+        return res.u, bool(res.fallback)
+
+
+class ProportionalLeaders:
+    """The baseline: ``u = pdot* + k_p (p* - p)`` capped at ``v_max`` (no turn or scale limits)."""
+
+    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings) -> None:
+        self.reference = reference
+        self.leaders = np.array(formation.leaders)
+        self.k = settings.tracker_gain
+        self.v_max = settings.v_max
+
+    def __call__(self, t: float, p_leaders: np.ndarray) -> tuple[np.ndarray, bool]:
+        u = self.reference.velocities(t, self.leaders) + self.k * (self.reference.targets(t, self.leaders) - p_leaders)
+        return _cap(u, self.v_max), False
+
+
+def _cap(v: np.ndarray, v_max: float) -> np.ndarray:
+    """Scale rows of ``v`` down to norm ``v_max`` (direction kept)."""
+    s = np.linalg.norm(v, axis=1)
+    return v * np.minimum(1.0, v_max / np.maximum(s, 1e-300))[:, None]
+
+
+# ------------------------------------------------------------------------------------- robots
+class SphericalRobots:
+    """The robots' model stage: XK-I kinematics of eq. (1) for all ``n`` robots at once.
+
+    A thin stage object over :class:`formplan.kinematics.SphericalRobot` (inverse kinematics with its
+    singular band at ``beta = pi/2``, motor-rate saturation that keeps the direction, exact
+    zero-order-hold integration of ``q = [X, Y, psi, beta, phi]``); it returns the realised mean
+    planar velocity over the step, which is what the result records.
+
+    Parameters
+    ----------
+    radius:
+        ``R`` [m].
+    motor_rate_max:
+        Bound on ``|beta_dot|`` and ``|phi_dot|`` [rad/s].
+    reanchor_cos:
+        Re-anchor the attitude chart when ``|cos beta|`` drops below this (see :meth:`step`); 0 disables.
+    """
+
+    def __init__(self, radius: float, motor_rate_max: float, reanchor_cos: float = 0.5) -> None:
+        self.model = SphericalRobot(radius=float(radius), max_beta_rate=float(motor_rate_max),
+                                    max_phi_rate=float(motor_rate_max))
+        self.reanchor_cos = float(reanchor_cos)
+        self.reanchors = 0
+
+    @staticmethod
+    def initial_pose(positions: np.ndarray) -> np.ndarray:
+        """``(n, 5)`` pose at rest at the given ``(n, 2)`` positions (angles zero)."""
+        q = np.zeros((len(positions), 5))
+        q[:, :2] = positions
+        return q
+
+    def step(self, q: np.ndarray, v_cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Apply planar velocity commands ``(n, 2)`` for ``dt``: the new pose and the realised mean velocity.
+
+        Before the command, a robot whose ``|cos beta|`` fell below ``reanchor_cos`` has its Euler chart
+        re-anchored (``beta <- 0``; position, ``psi`` and ``phi`` kept). Eq. (1)'s singularity at
+        ``beta = pi/2`` is gimbal lock of the X-Y-Z chart of a symmetric shell, and a holonomic
+        velocity command rolls ``beta`` through it every ``pi R`` metres of along-heading travel; there
+        the motor-rate limit (``|phi_dot| = |v . h_perp| / (R |cos beta|) <= motor_rate_max``) would
+        otherwise stall the robot for a few tenths of a second each time (measured: 0.2 m tracking
+        error spikes on paper-plant). The count is kept in :attr:`reanchors`.
+        """
+        near = np.abs(np.cos(q[:, 3])) < self.reanchor_cos
+        if near.any():
+            q = q.copy()
+            q[near, 3] = 0.0
+            self.reanchors += int(near.sum())
+        q_new, _ = self.model.step(q, v_cmd, dt)
+        return q_new, (q_new[:, :2] - q[:, :2]) / dt
+
+
+# ------------------------------------------------------------------------------------- result
+@dataclass(frozen=True)
+class SimulationMetrics:
+    """The run's numbers (DESIGN.md definitions).
+
+    Attributes
+    ----------
+    duration_s, steps:
+        Simulated time [s] and steps.
+    reached_goal:
+        The formation's centroid ended within the goal tolerance and the formation is assembled
+        (final tracking error below the convergence threshold).
+    collision_free:
+        No robot-obstacle contact (clearance > 0) and no robot-robot contact (distance > 2 R) at any step.
+    convergence_time_s:
+        First time after which the tracking error stays below 0.5 m for 5 s (None if never).
+    tracking_error_max_after_convergence_m:
+        Max tracking error for ``t > convergence_time`` (None if never converged).
+    tracking_error_rms_m:
+        RMS over robots and over the steps after convergence (over all steps if never converged).
+    min_robot_obstacle_clearance_m, min_robot_robot_distance_m:
+        Over every step.
+    max_robot_speed_mps, speed_limit_mps:
+        Largest realised robot speed and the robots' top speed ``v_max``.
+    mpc_fallbacks:
+        Number of control steps where the MPC fell back.
+    peak_dose_rate:
+        Largest dose rate any robot read [µSv/h].
+    final_goal_distance_m:
+        Distance of the final centroid from the goal [m].
+    """
+
+    duration_s: float
+    steps: int
+    reached_goal: bool
+    collision_free: bool
+    convergence_time_s: float | None
+    tracking_error_max_after_convergence_m: float | None
+    tracking_error_rms_m: float
+    min_robot_obstacle_clearance_m: float
+    min_robot_robot_distance_m: float
+    max_robot_speed_mps: float
+    speed_limit_mps: float
+    mpc_fallbacks: int
+    peak_dose_rate: float
+    final_goal_distance_m: float
+
+    def failure_reason(self) -> str | None:
+        """None on success, else why the mission failed (one line)."""
+        if not self.collision_free:
+            if self.min_robot_obstacle_clearance_m <= 0:
+                return f"a robot touched an obstacle (clearance {self.min_robot_obstacle_clearance_m:.3f} m)"
+            return f"two robots touched (centre distance {self.min_robot_robot_distance_m:.3f} m)"
+        if not self.reached_goal:
+            return f"the formation did not reach the goal (centroid {self.final_goal_distance_m:.2f} m away)"
+        return None
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Everything recorded by the loop; plots and reports read this, never recompute.
+
+    Arrays over time have ``T`` rows, one per step, holding the state at the step's start time
+    ``t[k] = k dt`` and what was applied/measured during the step.
+
+    Attributes
+    ----------
+    t:
+        ``(T,)`` [s].
+    positions, targets, velocities:
+        ``(T, n, 2)`` robot positions [m], reference targets ``p*(t)`` [m], realised velocities [m/s].
+    attitude:
+        ``(T, n, 3)`` ``[psi, beta, phi]`` [rad] of eq. (1).
+    error_max, error_rms:
+        ``(T,)`` tracking error ``max_i |p_i - p*_i|`` and its RMS over robots [m].
+    clearance:
+        ``(T,)`` smallest robot-obstacle signed distance [m] (sphere surface to obstacle).
+    robot_distance:
+        ``(T,)`` smallest robot-robot centre distance [m].
+    fallback:
+        ``(T,)`` True on steps where the leader MPC fell back.
+    speed_limit:
+        ``(T,)`` the controller's speed bound at each step [m/s].
+    counts, dose_rate:
+        ``(T, n)`` detector counts in the step and dose rate [µSv/h].
+    estimate_t, estimate_position, estimate_strength, estimate_std:
+        ``(E,)``, ``(E, 2)``, ``(E,)``, ``(E,)`` live source estimates and their position std [m].
+    estimate_error:
+        ``(E,)`` distance estimate to the true (first) source [m] (NaN without a source).
+    dose_map:
+        ``(xs (gx,), ys (gy,), dose (gy, gx))`` expected dose-rate field for heat maps [µSv/h].
+    metrics:
+        :class:`SimulationMetrics`.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    targets: np.ndarray
+    velocities: np.ndarray
+    attitude: np.ndarray
+    error_max: np.ndarray
+    error_rms: np.ndarray
+    clearance: np.ndarray
+    robot_distance: np.ndarray
+    fallback: np.ndarray
+    speed_limit: np.ndarray
+    counts: np.ndarray
+    dose_rate: np.ndarray
+    estimate_t: np.ndarray
+    estimate_position: np.ndarray
+    estimate_strength: np.ndarray
+    estimate_std: np.ndarray
+    estimate_error: np.ndarray
+    dose_map: tuple[np.ndarray, np.ndarray, np.ndarray]
+    metrics: SimulationMetrics
+    formation: Formation
+    world: Any
+    path: np.ndarray
+    goal: np.ndarray
+    sources: np.ndarray
+    source_strengths: np.ndarray
+    settings: SimulationSettings
+    wall_time_s: float = 0.0
+    reference_end_s: float = 0.0
+
+    @property
+    def n(self) -> int:
+        """Number of robots."""
+        return self.positions.shape[1]
+
+    @property
+    def final_estimate(self) -> dict[str, float] | None:
+        """The last source estimate as ``{x, y, strength, error_m, std_m}`` (None before any)."""
+        if len(self.estimate_t) == 0:
+            return None
+        e = -1
+        err = float(self.estimate_error[e])
+        return {"x": float(self.estimate_position[e, 0]), "y": float(self.estimate_position[e, 1]),
+                "strength": float(self.estimate_strength[e]), "error_m": err if math.isfinite(err) else None,
+                "std_m": float(self.estimate_std[e]) if math.isfinite(self.estimate_std[e]) else None}
+
+
+def convergence_time(t: np.ndarray, error: np.ndarray, threshold: float = 0.5, window: float = 5.0) -> float | None:
+    """First time after which ``error`` stays below ``threshold`` for at least ``window`` seconds.
+
+    Parameters
+    ----------
+    t:
+        ``(T,)`` uniformly spaced times [s].
+    error:
+        ``(T,)`` tracking error [m].
+
+    Returns
+    -------
+    The start time of the first run of samples below the threshold lasting ``>= window`` (runs that
+    reach the end of the record shorter than ``window`` do not count); None if there is none.
+    """
+    t = np.asarray(t, float)
+    below = np.asarray(error) < threshold
+    if len(t) < 2 or not below.any():
+        return None
+    dt = t[1] - t[0]
+    need = int(math.ceil(window / dt - 1e-9))
+    edges = np.diff(np.r_[0, below.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    ok = np.flatnonzero(ends - starts >= need)
+    return float(t[starts[ok[0]]]) if len(ok) else None
+
+
+def compute_metrics(t, error_max, error_rms, clearance, robot_distance, velocities, fallback_count, dose_rate,
+                    positions, goal, goal_tolerance, radius, settings: SimulationSettings) -> SimulationMetrics:
+    """Reduce the recorded arrays to :class:`SimulationMetrics` (the DESIGN.md definitions)."""
+    tc = convergence_time(t, error_max, settings.converge_threshold, settings.converge_window)
+    after = t > tc if tc is not None else np.zeros(len(t), bool)
+    e_after = float(error_max[after].max()) if after.any() else None
+    rms_sel = error_rms[after] if after.any() else error_rms
+    rms = float(np.sqrt(np.mean(rms_sel ** 2)))
+    final_centroid = positions[-1].mean(axis=0)
+    goal_dist = float(np.linalg.norm(final_centroid - goal))
+    min_clear = float(clearance.min())
+    min_rr = float(robot_distance.min())
+    return SimulationMetrics(
+        duration_s=float(t[-1] + settings.dt), steps=int(len(t)),
+        reached_goal=bool(goal_dist <= goal_tolerance and error_max[-1] < settings.converge_threshold),
+        collision_free=bool(min_clear > 0 and min_rr > 2 * radius),
+        convergence_time_s=tc, tracking_error_max_after_convergence_m=e_after, tracking_error_rms_m=rms,
+        min_robot_obstacle_clearance_m=min_clear, min_robot_robot_distance_m=min_rr,
+        max_robot_speed_mps=float(np.linalg.norm(velocities, axis=-1).max()), speed_limit_mps=settings.v_max,
+        mpc_fallbacks=int(fallback_count), peak_dose_rate=float(dose_rate.max(initial=0.0)),
+        final_goal_distance_m=goal_dist)
+
+
+# ------------------------------------------------------------------------------------- the loop
+class Simulator:
+    """The closed loop, its stages built once.
+
+    Parameters
+    ----------
+    formation:
+        Nominal shape, graph, leaders.
+    omega:
+        ``(n, n)`` verified stress matrix (``StressDesign.omega``).
+    reference:
+        From :func:`time_reference`.
+    world:
+        Obstacles (``signed_distance``) and bounds.
+    field:
+        The radiation field (sources may be empty).
+    settings:
+        Loop settings.
+    initial_positions:
+        ``(n, 2)`` where the robots start [m].
+    goal:
+        ``(2,)`` goal position of the formation's centre [m].
+    goal_tolerance:
+        [m].
+    detector:
+        Dose calibration.
+    estimator_settings:
+        Source estimator settings (default: over the world's bounds); ``False`` disables estimation.
+    """
+
+    def __init__(self, formation: Formation, omega: np.ndarray, reference: FormationReference, world,
+                 field: RadiationField, settings: SimulationSettings, initial_positions: np.ndarray,
+                 goal: np.ndarray, goal_tolerance: float = 1.0, detector: DetectorSpec | None = None,
+                 estimator_settings: EstimatorSettings | None | bool = None, path: np.ndarray | None = None) -> None:
+        p0 = np.asarray(initial_positions, float)
+        if p0.shape != (formation.n, 2) or not np.all(np.isfinite(p0)):
+            raise SimulationError(f"initial_positions: expected finite ({formation.n}, 2), got shape {p0.shape}")
+        self.formation = formation
+        self.settings = settings
+        self.world = world
+        self.field = field
+        self.reference = reference
+        self.goal = np.asarray(goal, float)[:2]
+        self.goal_tolerance = float(goal_tolerance)
+        self.radius = settings.robot_radius or formation.robot_radius
+        self.p0 = p0
+        self.path = np.zeros((0, 4)) if path is None else np.asarray(path, float)
+        self.leaders = (MPCLeaders if settings.speed_limits else ProportionalLeaders)(reference, formation, settings)
+        self.followers = FollowerLaw(formation, omega, gain=settings.gain)
+        self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
+        self.detectors = Detectors(field, detector, seed=settings.seed)
+        if estimator_settings is False or not field.sources:
+            self.estimator = None
+        else:
+            est = estimator_settings or EstimatorSettings(world.bounds, update_interval=settings.estimate_interval)
+            self.estimator = SourceEstimator(field, est, formation.n)
+
+    def run(self, progress: Callable[[float], None] | None = None) -> SimulationResult:
+        """Simulate to the end of the reference plus ``tail_time`` (or ``duration_max``).
+
+        Parameters
+        ----------
+        progress:
+            Called with the simulated time [s] every simulated second.
+        """
+        st, fm = self.settings, self.formation
+        n, dt = fm.n, st.dt
+        L, F = np.array(fm.leaders), np.array(fm.followers)
+        end = min(self.reference.end_time + st.tail_time, st.duration_max)
+        T = int(math.ceil(end / dt - 1e-9))
+        rec = _Recorder(T, n)
+        q = self.robots.initial_pose(self.p0)
+        v_cmd = np.zeros((n, 2))
+        messages = self.followers.new_buffer()
+        u_l, fb = np.zeros((len(L), 2)), False
+        every, per_second = st.control_every, max(1, int(round(1.0 / dt)))
+        t0 = time.perf_counter()
+        for k in range(T):
+            t = k * dt
+            p = q[:, :2]
+            if k % every == 0:
+                u_l, fb = self.leaders(t, p[L])                                   # MPC -> leader velocities
+            v_cmd[L] = u_l
+            v_cmd[F] = self._followers(p, v_cmd, messages, t)                     # eq. (5), neighbours only
+            q_next, v = self.robots.step(q, _cap(v_cmd, st.v_max), dt)            # eq. (1): IK, limits, integrate
+            reading = self.detectors.read(p, dt)                                  # Poisson counts
+            estimate = self._estimate(p, reading.counts, dt)                      # live source MLE
+            rec.record(k, t, q, v, self.reference, reading, fb and k % every == 0, estimate, self)
+            q = q_next
+            if progress is not None and k % per_second == 0:
+                progress(t)
+        if self.estimator is not None:
+            rec.final_estimate(self.estimator.update(force=True), self)
+        return rec.result(self, time.perf_counter() - t0)
+
+    def _followers(self, p, v_cmd, messages, t):
+        if self.settings.follower_mode == "centralised":
+            return self.followers.centralised(p, v_cmd[self.followers.leaders])
+        F = self.followers.followers
+        for _ in range(self.settings.message_rounds):
+            messages.broadcast(p, v_cmd, t)
+            v_cmd[F] = self.followers.distributed(p, messages, v_cmd[F])
+        return v_cmd[F]
+
+    def _estimate(self, p, counts, dt):
+        if self.estimator is None:
+            return None
+        self.estimator.add(p, counts, dt)
+        return self.estimator.update()
+
+
+class _Recorder:
+    """Preallocated arrays the loop writes one row of per step."""
+
+    def __init__(self, T: int, n: int) -> None:
+        self.t = np.arange(T) * 0.0
+        self.pos = np.zeros((T, n, 2))
+        self.vel = np.zeros((T, n, 2))
+        self.att = np.zeros((T, n, 3))
+        self.fb = np.zeros(T, bool)
+        self.counts = np.zeros((T, n), np.int64)
+        self.dose = np.zeros((T, n))
+        self.est: list[tuple[float, np.ndarray, float, float]] = []
+        self._last_est = None
+
+    def record(self, k, t, q, v, reference, reading, fallback, estimate, sim) -> None:
+        self.t[k] = t
+        self.pos[k] = q[:, :2]
+        self.att[k] = q[:, 2:]
+        self.vel[k] = v
+        self.fb[k] = fallback
+        self.counts[k] = reading.counts
+        self.dose[k] = reading.dose_rate
+        if estimate is not None and estimate is not self._last_est:
+            self._last_est = estimate
+            self.est.append((t, estimate.position.copy(), estimate.strength, estimate.position_std))
+
+    def final_estimate(self, estimate, sim) -> None:
+        if estimate is not None:
+            self.est.append((float(self.t[-1] + sim.settings.dt), estimate.position.copy(), estimate.strength,
+                             estimate.position_std))
+
+    def result(self, sim: Simulator, wall: float) -> SimulationResult:
+        st = sim.settings
+        targets = sim.reference.targets(self.t)                                    # (T, n, 2), vectorised once
+        err = np.linalg.norm(self.pos - targets, axis=-1)
+        e_max, e_rms = err.max(axis=1), np.sqrt((err ** 2).mean(axis=1))
+        T, n = self.pos.shape[:2]
+        if sim.world.obstacles:
+            sd = sim.world.signed_distance(self.pos.reshape(-1, 2)).reshape(T, n)
+        else:
+            sd = np.full((T, n), np.inf)
+        b = sim.world.bounds
+        wall_d = np.minimum.reduce([self.pos[..., 0] - b[0, 0], b[0, 1] - self.pos[..., 0],
+                                    self.pos[..., 1] - b[1, 0], b[1, 1] - self.pos[..., 1]])
+        clearance = np.minimum(sd, wall_d).min(axis=1) - sim.radius
+        iu = np.triu_indices(n, 1)
+        rr = np.empty(T)
+        for k0 in range(0, T, 512):                                                 # chunked (T, n, n) memory
+            blk = self.pos[k0:k0 + 512]
+            d = np.linalg.norm(blk[:, :, None, :] - blk[:, None, :, :], axis=-1)
+            rr[k0:k0 + 512] = d[:, iu[0], iu[1]].min(axis=1)
+        speed_limit = sim.reference.speed_limit(self.t)
+        truth = sim.field.positions
+        if self.est:
+            et = np.array([e[0] for e in self.est])
+            ep = np.array([e[1] for e in self.est])
+            es = np.array([e[2] for e in self.est])
+            esd = np.array([e[3] for e in self.est])
+        else:
+            et, ep, es, esd = np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+        eerr = np.linalg.norm(ep - truth[0], axis=1) if len(truth) else np.full(len(et), np.nan)
+        b = sim.world.bounds
+        xs = np.linspace(b[0, 0], b[0, 1], 161)
+        ys = np.linspace(b[1, 0], b[1, 1], 161)
+        gx, gy = np.meshgrid(xs, ys)
+        dose_map = (xs, ys, sim.detectors.spec.dose_per_count * sim.field.rate(np.stack([gx, gy], -1)))
+        metrics = compute_metrics(self.t, e_max, e_rms, clearance, rr, self.vel, int(self.fb.sum()), self.dose,
+                                  self.pos, sim.goal, sim.goal_tolerance, sim.radius, st)
+        return SimulationResult(
+            t=self.t, positions=self.pos, targets=targets, velocities=self.vel, attitude=self.att,
+            error_max=e_max, error_rms=e_rms, clearance=clearance, robot_distance=rr, fallback=self.fb,
+            speed_limit=speed_limit, counts=self.counts, dose_rate=self.dose, estimate_t=et,
+            estimate_position=ep, estimate_strength=es, estimate_std=esd, estimate_error=eerr, dose_map=dose_map,
+            metrics=metrics, formation=sim.formation, world=sim.world, path=sim.path, goal=sim.goal,
+            sources=truth, source_strengths=sim.field.strengths, settings=st, wall_time_s=wall,
+            reference_end_s=sim.reference.end_time)
+
+
+def simulate(scenario, omega: np.ndarray, path: np.ndarray, settings: SimulationSettings | None = None,
+             progress: Callable[[float], None] | None = None, **overrides: Any) -> SimulationResult:
+    """Simulate a scenario's mission along a (smoothed) pose path.
+
+    Parameters
+    ----------
+    scenario:
+        The :class:`~formplan.scenario.Scenario` (formation, world, radiation, control, start).
+    omega:
+        ``(n, n)`` verified stress matrix.
+    path:
+        ``(K, 4|5)`` pose path ``[x, y, heading, scale(, scale_y)]``.
+    settings:
+        Loop settings (default: from the scenario, with ``overrides``).
+    progress:
+        See :meth:`Simulator.run`.
+    """
+    from formplan.radiation import field_from_scenario
+
+    st = settings or SimulationSettings.from_scenario(scenario, **overrides)
+    field, det = field_from_scenario(scenario)
+    reference = time_reference(path, scenario.formation, st)
+    sim = Simulator(scenario.formation, omega, reference, scenario.world, field, st, scenario.initial_positions,
+                    np.asarray(scenario.mission.goal.position, float), scenario.mission.goal_tolerance, det,
+                    path=path)
+    return sim.run(progress)
