@@ -180,8 +180,8 @@ def fit_affine(p, r, *, rcond: float = 1e-10) -> tuple[np.ndarray, np.ndarray, n
     if k < 3:
         raise FormationError(f"fit_affine: need at least 3 robots to determine A and b, got {k}")
     x = np.column_stack([r, np.ones(k)])  # (k, 3)
-    s = np.linalg.svd(x - np.r_[r.mean(axis=0), 0.0], compute_uv=False)
-    if s[1] <= rcond * max(1.0, s[0]):
+    s = np.linalg.svd(r - r.mean(axis=0), compute_uv=False)
+    if s[1] <= rcond * max(1e-300, s[0]):
         raise FormationError("fit_affine: the robots are collinear in the nominal shape, so A and b are "
                              "not determined; use leaders that affinely span the plane")
     pinv = np.linalg.pinv(x)  # (3, k)

@@ -1,0 +1,207 @@
+"""Follower law, eq. (5): exponential error decay exp(-k t), distributed form -> centralised as dt -> 0."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from formplan.affine import affine_matrix, affine_matrix_rate, target_positions
+from formplan.errors import FormationError
+from formplan.follower import FollowerLaw, MessageBuffer
+from formplan.formation import zhao_seven_agent
+from formplan.stress import design_stress
+
+
+@pytest.fixture(scope="module")
+def zhao():
+    f = zhao_seven_agent()
+    return f, design_stress(f)
+
+
+def leader_motion(f, t):
+    """Leaders on an affine maneuver: rotate, scale and translate; returns (p_l, v_l) at time t."""
+    lead = list(f.leaders)
+    th, s, sy = 0.3 * t, 1.0 + 0.2 * np.sin(t), 1.0 + 0.1 * t
+    a = affine_matrix(th, s, sy, 0.0)
+    a_dot = affine_matrix_rate(th, s, sy, 0.0, heading_rate=0.3, scale_rate=0.2 * np.cos(t), scale_y_rate=0.1)
+    b, b_dot = np.array([0.5 * t, np.sin(t)]), np.array([0.5, np.cos(t)])
+    return target_positions(a, b, f.r[lead]), target_positions(a_dot, b_dot, f.r[lead])
+
+
+def simulate_centralised(law, f, p0, k_moving, t_end=6.0):
+    lead, fol = list(f.leaders), list(f.followers)
+
+    def rhs(t, y):
+        p = np.empty((f.n, 2))
+        p[fol] = y.reshape(-1, 2)
+        if k_moving:
+            p[lead], v_l = leader_motion(f, t)
+        else:
+            p[lead], v_l = p0[lead], np.zeros((len(lead), 2))
+        return law.centralised(p, v_l).ravel()
+
+    ts = np.linspace(0, t_end, 61)
+    sol = solve_ivp(rhs, (0, t_end), p0[fol].ravel(), t_eval=ts, rtol=1e-10, atol=1e-12)
+    errs = []
+    for t, y in zip(sol.t, sol.y.T):
+        p = np.empty((f.n, 2))
+        p[fol] = y.reshape(-1, 2)
+        p[lead] = leader_motion(f, t)[0] if k_moving else p0[lead]
+        errs.append(np.linalg.norm(law.error(p)))
+    return sol.t, np.array(errs)
+
+
+@pytest.mark.parametrize("gain", [1.0, 2.5])
+@pytest.mark.parametrize("moving", [False, True])
+def test_centralised_error_decays_at_exp_minus_k_t(zhao, gain, moving):
+    f, d = zhao
+    law = FollowerLaw.from_design(d, gain=gain)
+    rng = np.random.default_rng(1)
+    p0 = f.r + rng.normal(scale=2.0, size=f.r.shape)
+    if moving:
+        p0[list(f.leaders)] = leader_motion(f, 0.0)[0]
+    t, e = simulate_centralised(law, f, p0, moving)
+    slope = np.polyfit(t, np.log(e), 1)[0]
+    np.testing.assert_allclose(slope, -gain, rtol=1e-4)
+
+
+def test_targets_are_the_affine_image_the_leaders_span(zhao):
+    f, d = zhao
+    law = FollowerLaw.from_design(d)
+    p_l, _ = leader_motion(f, 1.3)
+    lead = list(f.leaders)
+    from formplan.affine import fit_affine
+    a, b, _ = fit_affine(p_l, f.r[lead])
+    np.testing.assert_allclose(law.targets(p_l), target_positions(a, b, f.r[list(f.followers)]), atol=1e-10)
+
+
+def test_distributed_fixed_point_is_the_centralised_solve(zhao):
+    """Exchanging messages with positions frozen: each round is one (relaxed) Jacobi sweep."""
+    f, d = zhao
+    law = FollowerLaw.from_design(d, gain=1.5)
+    rng = np.random.default_rng(2)
+    p = f.r + rng.normal(size=f.r.shape)
+    v = np.zeros((f.n, 2))
+    v[list(f.leaders)] = rng.normal(size=(3, 2))
+    ref = law.centralised(p, v[list(f.leaders)])
+    buf = law.new_buffer()
+    fol = list(f.followers)
+    errs = []
+    for _ in range(400):
+        buf.broadcast(p, v, 0.0)
+        v[fol] = law.distributed(p, buf, v[fol])
+        errs.append(np.abs(v[fol] - ref).max())
+    assert errs[-1] < 1e-10
+    # contraction per round at the predicted rate
+    rate = np.exp(np.polyfit(np.arange(100, 200), np.log(errs[100:200]), 1)[0])
+    assert rate <= law.jacobi_radius + 1e-3
+    assert law.jacobi_radius < 1
+
+
+def run_distributed(law, f, p0, dt, t_end):
+    lead, fol = list(f.leaders), list(f.followers)
+    p = p0.copy()
+    v = np.zeros((f.n, 2))
+    buf = law.new_buffer()
+    for k in range(int(round(t_end / dt))):
+        t = k * dt
+        p[lead], v[lead] = leader_motion(f, t)
+        buf.broadcast(p, v, t)
+        v[fol] = law.distributed(p, buf, v[fol])
+        p[fol] += dt * v[fol]
+    p[lead] = leader_motion(f, t_end)[0]
+    return p
+
+
+def test_distributed_converges_to_centralised_as_dt_goes_to_zero(zhao):
+    f, d = zhao
+    law = FollowerLaw.from_design(d)
+    rng = np.random.default_rng(4)
+    p0 = f.r + rng.normal(scale=1.0, size=f.r.shape)
+    p0[list(f.leaders)] = leader_motion(f, 0.0)[0]
+    t_end = 3.0
+    lead, fol = list(f.leaders), list(f.followers)
+
+    def rhs(t, y):
+        p = np.empty((f.n, 2))
+        p[fol] = y.reshape(-1, 2)
+        p[lead], v_l = leader_motion(f, t)
+        return law.centralised(p, v_l).ravel()
+
+    ref = solve_ivp(rhs, (0, t_end), p0[fol].ravel(), rtol=1e-10, atol=1e-12).y[:, -1].reshape(-1, 2)
+    gaps = [np.abs(run_distributed(law, f, p0, dt, t_end)[fol] - ref).max() for dt in (0.004, 0.002, 0.001)]
+    assert gaps[0] > gaps[1] > gaps[2]
+    order = np.log2(gaps[0] / gaps[1]), np.log2(gaps[1] / gaps[2])
+    assert min(order) > 0.8  # first order in dt
+    assert gaps[2] < 0.02
+
+
+def test_distributed_error_decays_with_static_leaders_and_lags_by_o_dt_with_moving_ones(zhao):
+    f, d = zhao
+    law = FollowerLaw.from_design(d)
+    rng = np.random.default_rng(5)
+    p0 = f.r + rng.normal(scale=1.0, size=f.r.shape)
+    lead, fol = list(f.leaders), list(f.followers)
+    e0 = np.linalg.norm(law.error(p0))
+    # static leaders, a realistic control step of 50 ms: the error vanishes
+    p, v, buf = p0.copy(), np.zeros((f.n, 2)), law.new_buffer()
+    for k in range(600):
+        buf.broadcast(p, v, k * 0.05)
+        v[fol] = law.distributed(p, buf, v[fol])
+        p[fol] += 0.05 * v[fol]
+    assert np.linalg.norm(law.error(p)) < 1e-6 * e0
+    # moving (accelerating) leaders: the one-step-old neighbour velocities leave an O(dt) lag
+    p0[lead] = leader_motion(f, 0.0)[0]
+    lag = [np.linalg.norm(law.error(run_distributed(law, f, p0, dt, 8.0))) for dt in (0.01, 0.005)]
+    assert lag[0] < 0.1 * e0
+    np.testing.assert_allclose(lag[0] / lag[1], 2.0, rtol=0.25)
+
+
+def test_message_loss_keeps_the_last_delivered_message(zhao):
+    f, _ = zhao
+    buf = MessageBuffer(f.n, f.edges)
+    assert buf.n_links == 2 * len(f.edges)
+    p = np.arange(14.0).reshape(7, 2)
+    buf.broadcast(p, -p, 1.0)
+    lost = np.zeros(buf.n_links, dtype=bool)
+    lost[:3] = True
+    buf.broadcast(p + 100, p, 2.0, delivered=~lost)
+    np.testing.assert_allclose(buf.position[:3], p[buf.sender[:3]])
+    np.testing.assert_allclose(buf.position[3:], p[buf.sender[3:]] + 100)
+    np.testing.assert_allclose(buf.age(2.5)[:3], 1.5)
+    buf.deliver(np.array([0]), np.array([[9.0, 9.0]]), np.array([[0.0, 0.0]]), np.array([0.5]))
+    np.testing.assert_allclose(buf.position[0], [9, 9])
+
+
+def test_missing_messages_and_bad_settings_are_reported(zhao):
+    f, d = zhao
+    law = FollowerLaw.from_design(d)
+    with pytest.raises(ValueError, match="no message yet"):
+        law.distributed(f.r, law.new_buffer())
+    with pytest.raises(FormationError, match="gain"):
+        FollowerLaw.from_design(d, gain=0.0)
+    with pytest.raises(FormationError, match="relaxation"):
+        FollowerLaw.from_design(d, relaxation=2.5)
+    with pytest.raises(FormationError, match="gamma"):
+        FollowerLaw(f, -d.omega)
+
+
+def test_law_is_vectorised_and_sparse_for_a_hundred_robots():
+    import sys
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+    from test_stress import random_formation
+
+    f = random_formation(100, 0)
+    d = design_stress(f)
+    law = FollowerLaw.from_design(d, gain=2.0)
+    p = f.r + 0.1
+    v_l = np.ones((3, 2))
+    vf = law.centralised(p, v_l)
+    assert vf.shape == (97, 2)
+    # a rigid translation of the whole formation is reproduced exactly (zero error, feedforward only)
+    np.testing.assert_allclose(vf, 1.0, atol=1e-8)
+    buf = law.new_buffer()
+    v = np.ones((100, 2))
+    buf.broadcast(p, v, 0.0)
+    np.testing.assert_allclose(law.distributed(p, buf, v[list(f.followers)]), 1.0, atol=1e-8)
