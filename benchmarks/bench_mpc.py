@@ -13,6 +13,7 @@ Usage::
 
     python benchmarks/bench_mpc.py                 # 1000-step loop + scaling table
     python benchmarks/bench_mpc.py --steps 300 --no-scaling
+    python benchmarks/bench_mpc.py --no-scaling --offset 3   # saturated start
 
 Targets (N = 20, 3 leaders): direct OSQP median <= 0.2 ms and p99 <= 1 ms;
 CasADi median <= 0.5 ms.
@@ -79,13 +80,13 @@ def reference_for(shape: np.ndarray, length: float = 90.0):
     return time_parameterize(pos, heading, scale, shape, lim)
 
 
-def closed_loop(backend: str, horizon: int, n_leaders: int, steps: int) -> LoopStats:
+def closed_loop(backend: str, horizon: int, n_leaders: int, steps: int, offset: float = 0.3) -> LoopStats:
     """Run one closed loop and collect per-step solve times."""
     shape = leader_shape(n_leaders)
     ref = reference_for(shape)
     st = MPCSettings(horizon=horizon, dt=0.1, backend=backend, v_max=TOP_SPEED, a_max=1.0)
     mpc = FormationMPC(shape, st)
-    x = ref.targets(0.0) + 0.3
+    x = ref.targets(0.0) + offset
     times, cpu, iters = np.empty(steps), np.empty(steps), np.empty(steps)
     gc.disable()                        # keep the collector's pauses out of the p99
     try:
@@ -124,16 +125,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=1000, help="closed-loop steps per run (default 1000)")
     parser.add_argument("--no-scaling", action="store_true", help="skip the scaling table over N and leaders")
+    parser.add_argument("--offset", type=float, default=0.3,
+                        help="initial offset of the leaders from the reference along x and y [m] (default 0.3); "
+                             "a few metres makes the speed bound active for the first seconds")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error("--steps must be positive")
 
-    print(f"Closed loop, {args.steps} steps, N = 20, 3 leaders (targets: osqp median <= 0.2 ms, "
-          "p99 <= 1 ms; casadi median <= 0.5 ms)\n")
-    print_table([closed_loop(b, 20, 3, args.steps) for b in ("osqp", "casadi")])
+    print(f"Closed loop, {args.steps} steps, N = 20, 3 leaders, start offset {args.offset} m "
+          "(targets: osqp median <= 0.2 ms, p99 <= 1 ms; casadi median <= 0.5 ms)\n")
+    print_table([closed_loop(b, 20, 3, args.steps, args.offset) for b in ("osqp", "casadi")])
     if not args.no_scaling:
         print("\nScaling with the horizon N and the number of leaders\n")
-        rows = [closed_loop(b, n, nl, args.steps)
+        rows = [closed_loop(b, n, nl, args.steps, args.offset)
                 for nl in (3, 5, 10) for n in (10, 20, 40) for b in ("osqp", "casadi")]
         print_table(rows)
     return 0

@@ -325,7 +325,7 @@ class FormationMPC:
         C_a = ca.DM(np.kron(np.eye(nl), _polygon_normals(st.accel_polygon_sides)))
         g_dyn, l_dyn, g_spd, b_spd, g_acc, l_acc, u_acc = [], [], [], [], [], [], []
         for k in range(N):
-            # Dynamics p_k - p_{k-1} - dt u_{k-1} = 0, with p_0 = x0 moved to the bounds.
+            # Dynamics p_{k+1} - p_k - dt u_k = 0 (X[k] is p_{k+1}); p_0 = x0 sits in the bounds.
             g_dyn.append(X[k] - dt * U[k] - (0 if k == 0 else X[k - 1]))
             l_dyn.append(x0 if k == 0 else ca.SX.zeros(m))
             g_spd.append(ca.mtimes(C_s, U[k]))
@@ -415,6 +415,11 @@ class FormationMPC:
     def qp_matrices(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         """The constant QP matrices ``(P, A)`` (full symmetric ``P``)."""
         return self._P, self._A
+
+    @property
+    def last_input(self) -> np.ndarray:
+        """The input applied last, ``u_{-1}`` of the next step, (n_l, 2) [m/s]."""
+        return self._u_prev.copy()
 
     def qp_vectors(self, x0, ref_window, v_limit_window=None, u_prev=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The QP vectors ``(q, l, u)`` for given parameters (see :meth:`step`)."""
