@@ -1,0 +1,146 @@
+"""XK-I spherical robot, eq. (1): rolling without slipping, inverse o forward = identity, saturation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formplan.errors import FormplanError
+from formplan.kinematics import (
+    SphericalRobot,
+    forward_kinematics,
+    integrate,
+    inverse_kinematics,
+    planar_velocity,
+    saturate,
+)
+
+R = 0.3
+
+
+def random_poses(n, seed, beta_max=1.2):
+    rng = np.random.default_rng(seed)
+    q = np.zeros((n, 5))
+    q[:, :2] = rng.normal(size=(n, 2))
+    q[:, 2] = rng.uniform(-np.pi, np.pi, n)
+    q[:, 3] = rng.uniform(-beta_max, beta_max, n)
+    q[:, 4] = rng.uniform(-np.pi, np.pi, n)
+    return q
+
+
+def test_forward_kinematics_is_eq1():
+    q = np.array([[1.0, 2.0, 0.4, 0.3, 0.1]])
+    w = np.array([[2.0, -1.5]])
+    qd = forward_kinematics(q, w, R)[0]
+    psi, beta = 0.4, 0.3
+    bd, pd = 2.0, -1.5
+    # the constraint equations of eq. (1) hold
+    assert abs(qd[0] - pd * R * np.cos(beta) * np.sin(psi) - bd * R * np.cos(psi)) < 1e-15
+    assert abs(qd[1] + pd * R * np.cos(beta) * np.cos(psi) - bd * R * np.sin(psi)) < 1e-15
+    assert abs(qd[2] - pd * np.sin(beta)) < 1e-15
+    np.testing.assert_allclose(qd[3:], w[0])
+
+
+def test_rolling_without_slipping_distance_is_radius_times_rolled_angle():
+    # pure beta rolling: straight line, distance R * delta beta
+    q0 = np.array([[0.0, 0.0, 0.7, 0.2, 0.0]])
+    w = np.array([[3.0, 0.0]])
+    q1 = integrate(q0, w, R, 2.0)
+    np.testing.assert_allclose(np.linalg.norm(q1[0, :2] - q0[0, :2]), R * 3.0 * 2.0, rtol=1e-12)
+    np.testing.assert_allclose(q1[0, 3] - q0[0, 3], 6.0)
+    # pure phi rolling at fixed beta: a circle of radius R cos(beta)/sin(beta); arc length R cos(beta) dphi
+    q0 = np.array([[0.0, 0.0, 0.0, 0.5, 0.0]])
+    w = np.array([[0.0, 2.0]])
+    qs = [q0]
+    for _ in range(400):
+        qs.append(integrate(qs[-1], w, R, 0.005))
+    path = np.sum(np.linalg.norm(np.diff(np.array(qs)[:, 0, :2], axis=0), axis=1))
+    np.testing.assert_allclose(path, R * np.cos(0.5) * 2.0 * 2.0, rtol=1e-4)
+    np.testing.assert_allclose(qs[-1][0, 2], np.sin(0.5) * 4.0, rtol=1e-12)
+
+
+def test_general_rolling_path_length_matches_contact_speed():
+    q = np.array([[0.0, 0.0, 0.3, -0.4, 0.0]])
+    w = np.array([[0.8, 1.7]])
+    dt, steps = 0.002, 1000
+    pts, speed_int = [q[0, :2].copy()], 0.0
+    for _ in range(steps):
+        beta_mid = q[0, 3] + 0.5 * dt * w[0, 0]
+        speed_int += R * np.hypot(w[0, 0], w[0, 1] * np.cos(beta_mid)) * dt
+        q = integrate(q, w, R, dt)
+        pts.append(q[0, :2].copy())
+    path = np.sum(np.linalg.norm(np.diff(np.array(pts), axis=0), axis=1))
+    np.testing.assert_allclose(path, speed_int, rtol=1e-5)
+
+
+def test_exact_and_rk4_agree():
+    q = random_poses(20, 0)
+    w = np.random.default_rng(1).normal(size=(20, 2))
+    a = integrate(q, w, R, 0.5, method="exact")
+    b = integrate(q, w, R, 0.5, method="rk4", substeps=200)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_inverse_of_forward_is_identity(seed):
+    q = random_poses(30, seed)
+    w = np.random.default_rng(seed + 1).normal(size=(30, 2))
+    w_back, singular = inverse_kinematics(q, planar_velocity(q, w, R), R)
+    assert not singular.any()
+    np.testing.assert_allclose(w_back, w, atol=1e-10)
+    v = np.random.default_rng(seed + 2).normal(size=(30, 2))
+    np.testing.assert_allclose(planar_velocity(q, inverse_kinematics(q, v, R)[0], R), v, atol=1e-12)
+
+
+def test_singular_band_at_beta_half_pi_is_bounded_and_reported():
+    q = np.zeros((3, 5))
+    q[:, 2] = 0.0  # heading +x; the cross direction is (0, -1)
+    q[:, 3] = [np.pi / 2, np.pi / 2 - 0.01, 0.3]
+    v = np.array([[1.0, -1.0]] * 3)
+    w, singular = inverse_kinematics(q, v, R, cos_beta_min=0.05)
+    np.testing.assert_array_equal(singular, [True, True, False])
+    assert np.all(np.isfinite(w))
+    assert np.all(np.abs(w[:2, 1]) <= 1.0 / (R * 0.05) + 1e-9)
+    got = planar_velocity(q, w, R)
+    np.testing.assert_allclose(got[:, 0], 1.0, atol=1e-12)  # along the heading: exact
+    assert abs(got[0, 1]) < 1e-12  # exactly at the singularity no cross motion is possible
+    np.testing.assert_allclose(got[1, 1], -np.cos(np.pi / 2 - 0.01) / 0.05, rtol=1e-9)  # reduced, same sign
+    np.testing.assert_allclose(got[2], v[2], atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000), lim_b=st.floats(0.1, 5), lim_p=st.floats(0.1, 5))
+def test_saturation_keeps_direction(seed, lim_b, lim_p):
+    q = random_poses(10, seed)
+    v = np.random.default_rng(seed).normal(scale=3.0, size=(10, 2))
+    w, _ = inverse_kinematics(q, v, R)
+    ws, factor = saturate(w, [lim_b, lim_p])
+    assert np.all(np.abs(ws[:, 0]) <= lim_b * (1 + 1e-12)) and np.all(np.abs(ws[:, 1]) <= lim_p * (1 + 1e-12))
+    assert np.all((factor > 0) & (factor <= 1))
+    vs = planar_velocity(q, ws, R)
+    cross = vs[:, 0] * v[:, 1] - vs[:, 1] * v[:, 0]
+    np.testing.assert_allclose(cross, 0, atol=1e-10)
+    assert np.all(np.sum(vs * v, axis=1) > 0)
+    np.testing.assert_allclose(vs, factor[:, None] * v, atol=1e-10)
+    # at least one limit is active where the factor is below one
+    active = factor < 1
+    assert np.all(np.isclose(np.abs(ws[active]), [lim_b, lim_p]).any(axis=1))
+
+
+def test_robot_command_and_step():
+    robot = SphericalRobot(radius=R, max_beta_rate=2.0, max_phi_rate=2.0)
+    q = random_poses(5, 3, beta_max=0.5)
+    v = np.full((5, 2), 0.1)
+    w, factor, singular = robot.command(q, v)
+    np.testing.assert_allclose(factor, 1.0)
+    q1, w1 = robot.step(q, v, 0.01)
+    np.testing.assert_allclose(w1, w)
+    np.testing.assert_allclose((q1[:, :2] - q[:, :2]) / 0.01, v, atol=1e-3)
+    for bad in (dict(radius=0.0), dict(max_beta_rate=-1.0), dict(cos_beta_min=1.5)):
+        with pytest.raises(FormplanError):
+            SphericalRobot(**bad)
+    with pytest.raises(ValueError):
+        integrate(q, w, R, 0.1, method="euler")
