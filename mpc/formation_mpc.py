@@ -441,6 +441,7 @@ class FormationMPC:
         self._y_ws = None
         self._plan = None
         self._plan_age = 0
+        self._recover = True
 
     def make_step(self, x0, ref_window, v_limit_window=None) -> np.ndarray:
         """One control step, do-mpc style: returns the leader velocities.
@@ -481,7 +482,11 @@ class FormationMPC:
             self._u_prev = self._as_leaders(u_prev, "u_prev")
         theta = self._theta(x0, ref_window, v_limit_window, self._u_prev)
         N, nl, m = self.settings.horizon, self.n_leaders, self._m
-        if self.settings.backend == "osqp":
+        if not math.isfinite(theta.sum()):
+            # NaN or inf in the state or reference: never hand it to the solver (it would
+            # poison OSQP's iterates for the steps after); fall back instead.
+            z, y, status, ok, iters, obj = None, None, "non-finite input", False, 0, float("nan")
+        elif self.settings.backend == "osqp":
             v = self._theta_map @ theta + self._theta_offset
             nz, nc = self._nz, self._nc
             z, y, status, ok, iters, obj = self._solve_osqp(v[:nz], v[nz:nz + nc], v[nz + nc:])
@@ -500,6 +505,7 @@ class FormationMPC:
             fallback, obj = True, float("nan")
             u_plan = self._fallback_plan()
             self._x_ws = self._y_ws = None     # a failed iterate is a poor guess
+            self._recover = True               # restart the next solve cold, with the initial rho
         u = u_plan[0].copy()
         p_pred = np.empty((N + 1, nl, 2))
         p_pred[0] = theta[:m].reshape(nl, 2)
@@ -558,16 +564,22 @@ class FormationMPC:
 
     def _solve_osqp(self, q, lo, hi):
         x, y = self._warm_guess()
+        if self._recover:
+            # After a failure (or reset) OSQP's internal iterates and adapted rho describe
+            # the wrong problem: start from zeros with the configured rho.
+            self._solver.update_settings(rho=self.settings.rho)
+            x, y = np.zeros(self._nz), np.zeros(self._nc)
+            self._recover = False
         f = self._fast
         if f is not None:
             f.update_data_vec(q=q, l=lo, u=hi)
-            if x is not None:
+            if x is not None and self.settings.warm_start != "none":
                 f.warm_start(x, y)
             f.solve()
             info, sol = f.info, f.solution
         else:
             self._solver.update(q=q, l=lo, u=hi)
-            if x is not None:
+            if x is not None and self.settings.warm_start != "none":
                 self._solver.warm_start(x=x, y=y)
             sol = self._solver.solve(raise_error=False)
             info = sol.info
@@ -589,7 +601,8 @@ class FormationMPC:
                                      lbg, ubg, self._zero_lam_x, lam_shift])
             stats = self._solver.stats()
         except RuntimeError as err:          # a solver failure must not end the control loop
-            return None, None, f"casadi error: {err}", False, -1, float("nan")
+            lines = [ln for ln in str(err).splitlines() if ln.strip()]
+            return None, None, f"casadi error: {lines[-1] if lines else err}", False, -1, float("nan")
         status = str(stats.get("return_status", "unknown"))
         z = np.array(out[0].nonzeros())
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))

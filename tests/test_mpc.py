@@ -288,3 +288,26 @@ def test_make_step_closed_loop_converges_to_a_moving_reference():
     target = LEADERS3 + np.array([0.5 * 150 * st.dt, 0.0])
     np.testing.assert_allclose(x, target, atol=1e-2)
     assert mpc.n_fallbacks == 0
+
+
+@pytest.mark.parametrize("backend", ["osqp", "casadi"])
+def test_non_finite_input_falls_back_and_the_next_step_recovers(backend):
+    mpc = FormationMPC(LEADERS3, MPCSettings(backend=backend))
+    ref = translating_window(LEADERS3, 0.0, 0.4)
+    first = mpc.step(LEADERS3, ref)
+    x = LEADERS3.copy()
+    x[0, 0] = np.nan
+    bad = mpc.step(x, ref)
+    assert bad.fallback and bad.status == "non-finite input"
+    np.testing.assert_allclose(bad.u, first.u_plan[1])
+    again = mpc.step(LEADERS3, ref)
+    assert again.success and not again.fallback
+    np.testing.assert_allclose(again.u_plan, FormationMPC(LEADERS3, MPCSettings(backend=backend))
+                               .step(LEADERS3, ref, u_prev=bad.u).u_plan, atol=5e-3)
+
+
+def test_zero_speed_limit_stops_the_leaders():
+    mpc = FormationMPC(LEADERS3)
+    res = mpc.step(LEADERS3, translating_window(LEADERS3, 0.0, 1.0), 0.0)
+    assert res.success
+    np.testing.assert_allclose(res.u_plan, 0.0, atol=1e-4)
