@@ -852,8 +852,10 @@ def _design(formation: Formation, method: str, solver: str | None, tol: float, s
     d = pb.z.shape[1]
     if d == 0 or float(np.max(np.abs(pb.tau), initial=0.0)) < 1e-12:
         _raise_infeasible(formation, 0.0, suggest,
-                          "the graph has no equilibrium stress for this shape at all "
-                          f"({len(pb.i)} edges; a stress needs redundant edges beyond 2n - 3 = {2 * formation.n - 3})")
+                          "the graph has no equilibrium stress at all for this shape ("
+                          f"{len(pb.i)} edges; a stress needs redundant edges, more than 2n - 3 = "
+                          f"{2 * formation.n - 3} for a rigid graph): it is not universally rigid, so the leaders "
+                          "cannot determine the followers; add edges (try suggest_edges / --suggest-edges)")
     attempts: list[str] = []
     sol: _Solution | None = None
     if method in ("auto", "ipm"):
@@ -896,9 +898,11 @@ def _raise_infeasible(formation: Formation, margin: float, suggest: bool, why: s
     reasons = _degree_reasons(formation)
     if why:
         reasons.append(why)
-    reasons.append(f"the graph admits no stress of rank n - 3 = {formation.n - 3} for this shape (best "
-                   f"normalised margin {margin:.2e}, numerically zero): it is not universally rigid, so the "
-                   "leaders cannot determine the followers; add edges (try suggest_edges / --suggest-edges)")
+    else:
+        reasons.append(f"the graph admits no stress of rank n - 3 = {formation.n - 3} for this shape (best "
+                       f"normalised margin {margin:.2e}{', numerically zero' if margin > 0 else ''}): it is not "
+                       "universally rigid, so "
+                       "the leaders cannot determine the followers; add edges (try suggest_edges / --suggest-edges)")
     edges = None
     if suggest:
         try:

@@ -297,3 +297,55 @@ def test_valid_design_implies_every_check(n, seed, k):
     p = f.r @ a.T + rng.normal(size=2)
     pf = -np.linalg.solve(d.omega_ff, d.omega_fl @ p[list(f.leaders)])
     np.testing.assert_allclose(pf, p[list(f.followers)], atol=1e-6 * np.abs(p).max())
+
+
+# --- the CLI ----------------------------------------------------------------------------------------
+
+
+def _write_formation(path, f: Formation) -> None:
+    import yaml
+
+    path.write_text(yaml.safe_dump({"r": f.r.tolist(), "edges": f.edges.tolist(), "leaders": list(f.leaders),
+                                    "robot_radius": f.robot_radius}))
+
+
+def test_cli_json_save_and_verify(tmp_path, capsys):
+    import json
+
+    from formplan.cli import main
+
+    src = tmp_path / "zhao.yaml"
+    _write_formation(src, zhao_seven_agent())
+    assert main(["stress", str(src), "--json", "--save", str(tmp_path / "d.npz")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    om = np.array(out["omega"])
+    assert om.shape == (7, 7) and out["feasible"] and all(out["checks"].values())
+    assert len(out["weights"]) == 12 and 0 < out["margin"] <= 1
+    assert load_design(tmp_path / "d.npz").checks.passed
+    # a matrix from elsewhere, as CSV text at another scale, is checked
+    np.savetxt(tmp_path / "omega.csv", 7.0 * om, delimiter=",")
+    assert main(["stress", str(src), "--verify", str(tmp_path / "omega.csv")]) == 0
+    assert "[ok] rank" in capsys.readouterr().out
+    bad = om.copy()
+    bad[0, 5] = bad[5, 0] = 0.3
+    np.savetxt(tmp_path / "bad.csv", bad, delimiter=",")
+    assert main(["stress", str(src), "--verify", str(tmp_path / "bad.csv")]) == 2
+    assert "sparsity" in capsys.readouterr().err
+
+
+def test_cli_infeasible_exits_2_with_reason_and_suggestions(tmp_path, capsys):
+    import json
+
+    from formplan.cli import main
+
+    src = tmp_path / "prism.yaml"
+    _write_formation(src, prism())
+    assert main(["stress", str(src)]) == 2
+    err = capsys.readouterr().err
+    assert "not universally rigid" in err and err.count("\n") == 1
+    assert main(["stress", str(src), "--suggest-edges", "--json"]) == 2
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["feasible"] is False and doc["suggested_edges"]
+    assert "adding edges" in cap.err
+    assert main(["stress", str(tmp_path / "missing.yaml")]) == 2

@@ -1,0 +1,116 @@
+"""``formplan stress SCENARIO_OR_FORMATION_FILE``: design (or check) a formation's stress matrix."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from formplan.errors import FormationError
+from formplan.formation import Formation
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "stress", help="design the stress matrix of a formation (eq. 3) and check it",
+        description="Design the stress matrix Omega of a formation (a scenario's formation section, or a "
+                    "formation-only YAML with r, edges, leaders, robot_radius): maximise the smallest "
+                    "non-zero eigenvalue under trace(Omega) = n - 3, then verify Omega [r 1] = 0, Omega >= 0 "
+                    "with rank n - 3, Omega_ff > 0, leaders spanning the plane, sparsity on the graph. "
+                    "Prints the weights per edge, the margin and every check. Exit 2 with the reason when "
+                    "no valid stress exists (with --suggest-edges: and the edges that would fix it).")
+    p.add_argument("source", metavar="SCENARIO_OR_FORMATION_FILE",
+                   help="built-in scenario name, scenario YAML, or formation YAML")
+    p.add_argument("--json", action="store_true", help="print one JSON object (omega, weights, margin, checks, ...)")
+    p.add_argument("--suggest-edges", action="store_true",
+                   help="when infeasible, propose short 2-hop edges (fewest first) that make it feasible")
+    p.add_argument("--save", metavar="FILE", help="save the design to FILE (.npz or .json) for the simulation")
+    p.add_argument("--verify", metavar="OMEGA_FILE",
+                   help="check a given matrix instead of designing one: a saved design (.npz/.json), a .npy, "
+                        "or a text/CSV matrix (e.g. exported from MATLAB)")
+    p.add_argument("--method", choices=("auto", "ipm", "sdp"), default="auto",
+                   help="ipm: structured interior point (fast, default); sdp: cvxpy reference")
+    p.add_argument("--solver", default=None, help="cvxpy solver for --method sdp (CLARABEL, SCS)")
+    p.set_defaults(func=run)
+
+
+def _load_formation(source: str) -> Formation:
+    try:
+        from formplan.scenario import load_formation
+    except ImportError:  # pragma: no cover - the scenario module is part of the package
+        raise FormationError("formplan.scenario is not available to read formation files") from None
+    return load_formation(source)
+
+
+def _read_matrix(path: str, formation: Formation) -> np.ndarray:
+    p = Path(path)
+    if not p.is_file():
+        raise FormationError(f"{path}: no such file")
+    try:
+        if p.suffix == ".npz":
+            with np.load(p) as z:
+                if "omega" not in z:
+                    raise FormationError(f"{path}: no 'omega' array in the .npz file")
+                return np.asarray(z["omega"], dtype=float)
+        if p.suffix == ".npy":
+            return np.asarray(np.load(p), dtype=float)
+        if p.suffix == ".json":
+            doc = json.loads(p.read_text())
+            return np.asarray(doc["omega"] if isinstance(doc, dict) else doc, dtype=float)
+        text = p.read_text()
+        return np.loadtxt(text.splitlines(), delimiter="," if "," in text else None, dtype=float, ndmin=2)
+    except FormationError:
+        raise
+    except (ValueError, KeyError, OSError) as exc:
+        raise FormationError(f"{path}: cannot read a matrix ({exc})") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from formplan.stress import StressInfeasibleError, design_stress, from_omega, suggest_edges
+
+    f = _load_formation(args.source)
+    try:
+        if args.verify:
+            design = from_omega(f, _read_matrix(args.verify, f))
+        else:
+            if f.n > 200 and not args.json:
+                print(f"designing the stress of {f.n} robots, {len(f.edges)} edges ...", file=sys.stderr)
+            design = design_stress(f, method=args.method, solver=args.solver)
+    except StressInfeasibleError as exc:
+        if args.suggest_edges and not args.verify:
+            try:
+                exc = StressInfeasibleError(exc.reasons, exc.margin, suggest_edges(f))
+            except StressInfeasibleError as none_found:
+                exc = StressInfeasibleError(exc.reasons + none_found.reasons, exc.margin, None)
+        if args.json:
+            print(json.dumps({"feasible": False, "reasons": exc.reasons, "margin": exc.margin,
+                              "suggested_edges": [list(e) for e in exc.suggested_edges or []]}))
+        raise exc from None
+    if args.save:
+        design.save(args.save)
+    if args.json:
+        out = design.to_dict()
+        out["feasible"] = True
+        if args.suggest_edges:
+            out["suggested_edges"] = []
+        print(json.dumps(out))
+        return 0
+    what = "checked" if args.verify else f"designed by {design.solver} in {design.solve_time * 1e3:.1f} ms ({design.iterations} iterations)"
+    print(f"formation  {f.n} robots, {len(f.edges)} edges, leaders {list(f.leaders)}")
+    print(f"stress     {what}")
+    print(f"margin     {design.margin:.6g}  (smallest non-zero eigenvalue, trace(Omega) = n - 3; 1 is ideal)")
+    print(f"Omega_ff   smallest eigenvalue {design.follower_margin:.6g}")
+    print("weights    edge       w_ij")
+    for (i, j), w in zip(design.edges, design.weights):
+        print(f"           ({i:>3}, {j:>3})  {w: .6f}")
+    print("checks")
+    for c in design.checks.checks:
+        print(f"  [{'ok' if c.passed else 'FAIL'}] {c.name:<13} {c.message}")
+    if args.suggest_edges:
+        print("suggested edges: none needed (the formation is feasible)")
+    if args.save:
+        print(f"saved      {args.save}")
+    return 0
