@@ -1,0 +1,125 @@
+"""``formplan run [SCENARIO] [--out DIR] [--seed N] [--no-animation] [--compare-speed-limits]``.
+
+Plan -> smooth -> time -> stress -> simulate -> report, with a progress bar. Exit codes: 0 the
+formation reached the goal without collision; 1 it did not (or no path was found; the partial
+outputs are kept); 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from formplan.errors import FormplanError
+
+OUTPUTS = ("summary.json", "path.png", "trajectory.png", "tracking_error.png", "velocity_x.png", "velocity_y.png",
+           "dose.png", "source_estimate.png", "animation.gif", "animation.mp4", "speed_limit_comparison.png")
+
+
+class OutputExistsError(FormplanError):
+    """The output directory already holds a run's files."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="run a whole mission: plan, smooth, time, stress, simulate, report",
+        description="Reproduce the paper's experiment on a scenario: plan the formation's pose path, smooth and "
+                    "time it under the speed limits, design the stress matrix, simulate the closed loop (MPC "
+                    "leaders, distributed followers, spherical-robot kinematics, Poisson detectors with a live "
+                    "source estimate) and write summary.json, the figures and an animation.")
+    p.add_argument("scenario", nargs="?", default="paper-plant", help="built-in name or YAML path (default paper-plant)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default runs/<scenario>-<UTC timestamp>/)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the planner and the detectors (default: the scenario's)")
+    p.add_argument("--no-animation", action="store_true", help="skip animation.gif (saves ~10-30 s)")
+    p.add_argument("--compare-speed-limits", action="store_true",
+                   help="also run the paper's baseline (no turn/scale limits, proportional leaders) and compare")
+    p.add_argument("--force", action="store_true", help="overwrite the files of an existing output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _out_dir(args, name: str) -> Path:
+    if args.out:
+        out = Path(args.out)
+    else:
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"{name}-{stamp}"
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"--out {out}: exists and is not a directory")
+    clash = [f for f in OUTPUTS if (out / f).exists()]
+    if clash and not args.force:
+        raise OutputExistsError(f"--out {out}: already holds {', '.join(clash[:3])}{'...' if len(clash) > 3 else ''}; "
+                                "choose another directory or pass --force to overwrite")
+    return out
+
+
+class _Progress:
+    """A tqdm bar over stages and simulated seconds."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.bar = None
+        self.enabled = enabled
+        self.stage = None
+        self.total = None
+
+    def __call__(self, stage: str, value: float = 0.0) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        if stage != self.stage:
+            if self.bar is not None:
+                self.bar.close()
+            self.stage = stage
+            self.bar = tqdm(total=self.total if stage in ("simulate", "baseline") else None, desc=stage,
+                            unit="s sim" if stage in ("simulate", "baseline") else "it", file=sys.stderr,
+                            leave=False, dynamic_ncols=True)
+        if self.bar is not None and stage in ("simulate", "baseline"):
+            self.bar.update(max(0.0, value - self.bar.n))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    from formplan.pipeline import run_mission
+    from formplan.report import write_report
+    from formplan.scenario import load_scenario
+
+    t_start = time.perf_counter()
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args, sc.name)
+    bar = _Progress(not args.quiet and sys.stderr.isatty())
+    try:
+        mission = run_mission(sc, seed=args.seed, compare_speed_limits=args.compare_speed_limits, progress=bar)
+    finally:
+        bar.close()
+    out.mkdir(parents=True, exist_ok=True)
+    write_report(mission, out, animation=not args.no_animation, t_start=t_start)
+    sim = mission.simulation
+    if sim is not None:
+        m = sim.metrics
+        est = sim.final_estimate
+        print(f"{sc.name}: {'reached the goal' if m.reached_goal else 'did NOT reach the goal'} in {m.duration_s:.1f} s "
+              f"simulated; converged at {m.convergence_time_s} s; post-convergence max error "
+              f"{m.tracking_error_max_after_convergence_m if m.tracking_error_max_after_convergence_m is None else round(m.tracking_error_max_after_convergence_m, 3)} m; "
+              f"min clearance {m.min_robot_obstacle_clearance_m:.3f} m; min robot distance {m.min_robot_robot_distance_m:.3f} m")
+        if est:
+            print(f"source estimate ({est['x']:.2f}, {est['y']:.2f}), strength {est['strength']:.3g} Bq"
+                  + (f", error {est['error_m']:.3f} m" if est["error_m"] is not None else ""))
+        if mission.baseline is not None:
+            from formplan.report import comparison
+
+            c = comparison(sim, mission.baseline)
+            print(f"speed limits: in-motion peak error {c['speed_limited']['tracking_error_max_in_motion_m']:.3f} m "
+                  f"vs baseline {c['baseline_no_speed_limits']['tracking_error_max_in_motion_m']:.3f} m "
+                  f"({c['in_motion_peak_ratio']:.1f}x)")
+    print(f"wrote {out}/ in {mission.timings.get('total', 0.0):.1f} s")
+    if mission.failure:
+        print(f"formplan run: mission failed: {mission.failure}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,262 @@
+"""The paper's figures (Figs. 6-10) and the animation, drawn from result objects only.
+
+Every function reads a :class:`~formplan.simulate.SimulationResult` (or the mission holding it)
+and writes one file; nothing is simulated or recomputed here (the heat map is the result's
+``dose_map``). Matplotlib runs headless (Agg).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+from matplotlib.patches import Circle, Polygon  # noqa: E402
+
+__all__ = ["draw_world", "write_figures", "write_animation", "plot_comparison"]
+
+_DPI = 110
+
+
+def draw_world(ax, world, color: str = "0.35") -> None:
+    """Obstacles as filled shapes and the map's bounds."""
+    for o in world.obstacles:
+        if o.kind == "circle":
+            ax.add_patch(Circle(o.center, o.radius, fc=color, ec="k", lw=0.5, zorder=2))
+        else:
+            ax.add_patch(Polygon(o.vertices, closed=True, fc=color, ec="k", lw=0.5, zorder=2))
+    b = world.bounds
+    ax.set_xlim(b[0]); ax.set_ylim(b[1]); ax.set_aspect("equal")
+    ax.set_xlabel("x [m]"); ax.set_ylabel("y [m]")
+
+
+def _edges(formation, p) -> np.ndarray:
+    e = formation.edges
+    return np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=_DPI, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_path(mission, path: Path) -> Path:
+    """Fig. 6: map, the planner's tree, the raw and the smoothed path, footprints at intervals."""
+    try:  # issue 4's own figure when it exists
+        from formplan.commands.plan import plot_plan  # type: ignore
+
+        plot_plan(mission.scenario, mission.plan, mission.smoothed, path)
+        return path
+    except Exception:  # noqa: BLE001 -- fall back to ours
+        pass
+    sc = mission.scenario
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    draw_world(ax, sc.world)
+    tree = getattr(mission.plan, "tree", None)
+    ed = tree.edges() if tree is not None and callable(getattr(tree, "edges", None)) else None
+    if ed is not None and len(ed):
+        ax.add_collection(LineCollection(np.asarray(ed)[:, :, :2], colors="0.8", lw=0.4, zorder=1))
+    if mission.plan is not None and len(mission.plan.path):
+        raw = mission.plan.path
+        ax.plot(raw[:, 0], raw[:, 1], "o--", color="tab:orange", ms=2, lw=0.8, label="planner waypoints", zorder=3)
+    if mission.smoothed is not None:
+        s = mission.smoothed
+        ax.plot(s[:, 0], s[:, 1], "-", color="tab:blue", lw=1.5, label=f"smoothed ({mission.smoothing.get('method')})", zorder=4)
+        checker = sc.checker
+        for k in np.linspace(0, len(s) - 1, 12).astype(int):
+            p = checker.positions(s[k])
+            ax.plot(p[:, 0], p[:, 1], ".", color="tab:green", ms=3, zorder=5)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Fig. 6: planned path")
+    return _save(fig, path)
+
+
+def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
+    """Fig. 7: formation snapshots along the run over the dose-rate heat map, with dose readings."""
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    xs, ys, dose = sim.dose_map
+    im = ax.pcolormesh(xs, ys, dose, norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno",
+                       shading="auto", alpha=0.55, zorder=0)
+    fig.colorbar(im, ax=ax, label="expected dose rate [µSv/h]", shrink=0.8)
+    draw_world(sim.world, sim.world) if False else draw_world(ax, sim.world)
+    c = sim.positions.mean(axis=1)
+    ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, label="path", zorder=3) if len(sim.path) else None
+    ax.plot(c[:, 0], c[:, 1], "-", color="w", lw=1.0, label="formation centroid", zorder=3)
+    idx = np.linspace(0, len(sim.t) - 1, snapshots).astype(int)
+    lead = np.array(sim.formation.leaders)
+    for k in idx:
+        p = sim.positions[k]
+        ax.add_collection(LineCollection(_edges(sim.formation, p), colors="tab:cyan", lw=0.6, zorder=4))
+        ax.scatter(p[:, 0], p[:, 1], s=10, c="tab:green", zorder=5)
+        ax.scatter(p[lead, 0], p[lead, 1], s=14, c="tab:red", zorder=6)
+        ax.annotate(f"{sim.t[k]:.0f} s\n{sim.dose_rate[max(k - 20, 0):k + 1].mean(axis=0).max():.2g} µSv/h",
+                    p.max(axis=0), fontsize=6, color="w", zorder=7)
+    for s in sim.sources:
+        ax.plot(*s, marker="*", color="yellow", ms=12, mec="k", zorder=8, label="source")
+    if len(sim.estimate_t):
+        ax.plot(*sim.estimate_position[-1], marker="x", color="cyan", ms=9, mew=2, zorder=9, label="final estimate")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title("Fig. 7: formation trajectory and dose readings")
+    return _save(fig, path)
+
+
+def plot_tracking_error(sim, path: Path) -> Path:
+    """Fig. 8: tracking error (max and RMS over robots) with the convergence time."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(sim.t, sim.error_max, lw=1, label="max over robots")
+    ax.plot(sim.t, sim.error_rms, lw=1, label="RMS over robots")
+    tc = sim.metrics.convergence_time_s
+    if tc is not None:
+        ax.axvline(tc, color="k", ls=":", lw=0.8, label=f"converged {tc:.1f} s")
+    ax.set_yscale("log"); ax.set_ylim(1e-3, None)
+    ax.set_xlabel("t [s]"); ax.set_ylabel("tracking error [m]")
+    ax.set_title(f"Fig. 8: tracking error ({'speed-limited MPC' if sim.settings.speed_limits else 'baseline'})")
+    ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_velocity(sim, axis: int, path: Path) -> Path:
+    """Figs. 9-10: every robot's velocity along x (``axis=0``) or y (``axis=1``)."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i in range(sim.n):
+        ax.plot(sim.t, sim.velocities[:, i, axis], lw=0.7, label=f"robot {i}" if sim.n <= 10 else None)
+    ax.set_xlabel("t [s]"); ax.set_ylabel(f"v_{'xy'[axis]} [m/s]")
+    ax.set_title(f"Fig. {9 + axis}: velocity along {'xy'[axis]}")
+    if sim.n <= 10:
+        ax.legend(fontsize=6, ncol=4)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_dose(sim, path: Path) -> Path:
+    """Each robot's dose rate over time (1 s moving mean of the per-step readings)."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    w = max(1, int(round(1.0 / sim.settings.dt)))
+    kern = np.ones(w) / w
+    for i in range(sim.n):
+        ax.plot(sim.t, np.convolve(sim.dose_rate[:, i], kern, mode="same"), lw=0.7,
+                label=f"robot {i}" if sim.n <= 10 else None)
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.set_xlabel("t [s]"); ax.set_ylabel("dose rate [µSv/h]")
+    ax.set_title("dose rate per robot (1 s mean)")
+    if sim.n <= 10:
+        ax.legend(fontsize=6, ncol=4)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_source_estimate(sim, path: Path) -> Path:
+    """Source-estimate error and its Cramér-Rao standard deviation over time."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    if len(sim.estimate_t):
+        ax.plot(sim.estimate_t, sim.estimate_error, lw=1, label="|estimate - true source|")
+        std = np.where(np.isfinite(sim.estimate_std), sim.estimate_std, np.nan)
+        ax.plot(sim.estimate_t, std, lw=1, ls="--", label="position std (Fisher)")
+        ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 m")
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]"); ax.set_ylabel("[m]")
+    ax.set_title("live source estimate")
+    ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_comparison(limited, baseline, path: Path) -> Path:
+    """Tracking error with and without the speed limits, side by side (same axes)."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(baseline.t, baseline.error_max, lw=1, color="tab:red", label="baseline: no turn/scale limits, P tracker")
+    ax.plot(limited.t, limited.error_max, lw=1, color="tab:blue", label="speed-limited timing + MPC")
+    ax.set_yscale("log"); ax.set_ylim(1e-3, None)
+    ax.set_xlabel("t [s]"); ax.set_ylabel("max tracking error [m]")
+    ax.set_title("speed limits in turns and scaling: tracking error")
+    ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def write_figures(mission, out_dir: Path) -> list[Path]:
+    """Every PNG of the run directory that the mission's stages reached."""
+    out_dir = Path(out_dir)
+    files = []
+    if mission.plan is not None or mission.smoothed is not None:
+        files.append(plot_path(mission, out_dir / "path.png"))
+    sim = mission.simulation
+    if sim is None:
+        return files
+    files.append(plot_trajectory(sim, out_dir / "trajectory.png"))
+    files.append(plot_tracking_error(sim, out_dir / "tracking_error.png"))
+    files.append(plot_velocity(sim, 0, out_dir / "velocity_x.png"))
+    files.append(plot_velocity(sim, 1, out_dir / "velocity_y.png"))
+    files.append(plot_dose(sim, out_dir / "dose.png"))
+    files.append(plot_source_estimate(sim, out_dir / "source_estimate.png"))
+    if mission.baseline is not None:
+        a, b = (sim, mission.baseline) if sim.settings.speed_limits else (mission.baseline, sim)
+        files.append(plot_comparison(a, b, out_dir / "speed_limit_comparison.png"))
+    return files
+
+
+def write_animation(sim, out_dir: Path, frames: int = 120, fps: int = 15) -> list[Path]:
+    """``animation.gif`` (and ``animation.mp4`` when imageio-ffmpeg is importable).
+
+    Shows robots, graph edges, the target formation, the path, live dose readings and the current
+    source estimate; ``frames`` subsamples the run evenly to keep the writer inside the time budget.
+    """
+    out_dir = Path(out_dir)
+    idx = np.unique(np.linspace(0, len(sim.t) - 1, max(2, frames)).astype(int))
+    fig, ax = plt.subplots(figsize=(6, 6))
+    xs, ys, dose = sim.dose_map
+    ax.pcolormesh(xs, ys, dose, norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno",
+                  shading="auto", alpha=0.45, zorder=0)
+    draw_world(ax, sim.world)
+    if len(sim.path):
+        ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, zorder=3)
+    for s in sim.sources:
+        ax.plot(*s, marker="*", color="yellow", ms=12, mec="k", zorder=8)
+    edges = LineCollection([], colors="tab:cyan", lw=0.8, zorder=4)
+    ax.add_collection(edges)
+    tgt = ax.scatter([], [], s=25, facecolors="none", edgecolors="w", lw=0.8, zorder=5)
+    bots = ax.scatter([], [], s=18, c=[], cmap="viridis", norm=LogNorm(1e-2, max(sim.dose_rate.max(), 1e-1)), zorder=6)
+    est, = ax.plot([], [], "x", color="cyan", ms=10, mew=2, zorder=9)
+    txt = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", fontsize=8, color="k",
+                  bbox=dict(fc="w", alpha=0.8, lw=0))
+    w = max(1, int(round(1.0 / sim.settings.dt)))
+
+    def draw(k):
+        p = sim.positions[k]
+        edges.set_segments(_edges(sim.formation, p))
+        tgt.set_offsets(sim.targets[k])
+        bots.set_offsets(p)
+        d = sim.dose_rate[max(0, k - w):k + 1].mean(axis=0)
+        bots.set_array(np.maximum(d, 1e-2))
+        line = f"t = {sim.t[k]:6.1f} s   error {sim.error_max[k]:.2f} m   max dose {d.max():.3g} µSv/h"
+        j = np.searchsorted(sim.estimate_t, sim.t[k], side="right") - 1
+        if j >= 0:
+            e = sim.estimate_position[j]
+            est.set_data([e[0]], [e[1]])
+            err = sim.estimate_error[j]
+            line += f"\nsource estimate ({e[0]:.1f}, {e[1]:.1f})" + (f", error {err:.2f} m" if np.isfinite(err) else "")
+        txt.set_text(line)
+        return edges, tgt, bots, est, txt
+
+    anim = FuncAnimation(fig, draw, frames=idx, blit=False)
+    files = [out_dir / "animation.gif"]
+    anim.save(files[0], writer=PillowWriter(fps=fps), dpi=70)
+    if importlib.util.find_spec("imageio_ffmpeg") is not None:
+        try:
+            import imageio_ffmpeg
+
+            matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+            from matplotlib.animation import FFMpegWriter
+
+            anim.save(out_dir / "animation.mp4", writer=FFMpegWriter(fps=fps), dpi=90)
+            files.append(out_dir / "animation.mp4")
+        except Exception:  # noqa: BLE001 -- MP4 is optional
+            pass
+    plt.close(fig)
+    return files

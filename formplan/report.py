@@ -1,0 +1,145 @@
+"""The run directory: ``summary.json`` and the figures, read from a :class:`~formplan.pipeline.MissionResult`.
+
+The summary has exactly the keys of issue 6 (plus ``failure``, ``speed_limit_comparison`` when the
+baseline ran, and a few clearly named extras inside ``simulation`` and ``radiation``). Numbers come
+from the result objects; nothing is recomputed here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["summary", "write_summary", "write_report", "comparison"]
+
+
+def _num(v: Any) -> Any:
+    """JSON-safe number: NaN/inf -> None, numpy scalars -> Python."""
+    if v is None:
+        return None
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def motion_error_max(sim) -> float | None:
+    """Largest tracking error while the reference moves (``hold_time <= t <= reference end``) [m].
+
+    Not a DESIGN.md metric: with a scattered start the DESIGN's "after convergence" window begins
+    while the error is still just below 0.5 m, so its maximum is ~0.5 m by construction; this one
+    isolates the turn/scaling peaks of Fig. 8 (the robots have assembled during the hold).
+    """
+    sel = (sim.t >= sim.settings.hold_time) & (sim.t <= sim.reference_end_s)
+    return float(sim.error_max[sel].max()) if sel.any() else None
+
+
+def _sim_block(sim) -> dict[str, Any]:
+    m = sim.metrics
+    return {
+        "duration_s": _num(m.duration_s), "steps": m.steps, "reached_goal": m.reached_goal,
+        "convergence_time_s": _num(m.convergence_time_s),
+        "tracking_error_max_after_convergence_m": _num(m.tracking_error_max_after_convergence_m),
+        "tracking_error_rms_m": _num(m.tracking_error_rms_m),
+        "min_robot_obstacle_clearance_m": _num(m.min_robot_obstacle_clearance_m),
+        "min_robot_robot_distance_m": _num(m.min_robot_robot_distance_m),
+        "max_robot_speed_mps": _num(m.max_robot_speed_mps), "speed_limit_mps": _num(m.speed_limit_mps),
+        "mpc_fallbacks": m.mpc_fallbacks,
+        # extras (not in the issue's list), named so they cannot be mistaken for the DESIGN metrics
+        "collision_free": m.collision_free,
+        "tracking_error_max_in_motion_m": _num(motion_error_max(sim)),
+        "speed_limited": bool(sim.settings.speed_limits),
+        "final_goal_distance_m": _num(m.final_goal_distance_m),
+        "wall_time_s": _num(sim.wall_time_s),
+    }
+
+
+def comparison(limited, baseline) -> dict[str, Any]:
+    """Side-by-side post-convergence error peaks of the speed-limited run and the baseline."""
+    if not limited.settings.speed_limits:
+        limited, baseline = baseline, limited
+
+    def peaks(sim):
+        return {"tracking_error_max_after_convergence_m": _num(sim.metrics.tracking_error_max_after_convergence_m),
+                "tracking_error_max_in_motion_m": _num(motion_error_max(sim)),
+                "tracking_error_rms_m": _num(sim.metrics.tracking_error_rms_m),
+                "convergence_time_s": _num(sim.metrics.convergence_time_s),
+                "duration_s": _num(sim.metrics.duration_s), "reached_goal": sim.metrics.reached_goal,
+                "collision_free": sim.metrics.collision_free}
+
+    a, b = peaks(limited), peaks(baseline)
+    ratio = None
+    if a["tracking_error_max_in_motion_m"] and b["tracking_error_max_in_motion_m"] is not None:
+        ratio = b["tracking_error_max_in_motion_m"] / max(a["tracking_error_max_in_motion_m"], 1e-12)
+    return {"speed_limited": a, "baseline_no_speed_limits": b, "in_motion_peak_ratio": _num(ratio)}
+
+
+def summary(mission) -> dict[str, Any]:
+    """The ``summary.json`` document of a mission."""
+    sc, p = mission.scenario, mission.plan
+    plan_block = {"planner": getattr(p, "planner", "given"), "status": getattr(p, "status", "GIVEN"),
+                  "time_to_first_solution_s": _num(getattr(p, "time_to_first_solution", None)),
+                  "iterations": _num(getattr(p, "iterations", None)),
+                  "path_length_m": _num(getattr(p, "length", None)),
+                  "smoothed_length_m": _num(mission.smoothing.get("length_m")),
+                  "min_clearance_m": _num(mission.smoothing.get("min_clearance_m",
+                                                                getattr(p, "min_clearance", None)))}
+    stress_block = None
+    if mission.stress is not None:
+        checks = mission.stress.checks
+        stress_block = {"margin": _num(mission.stress.margin),
+                        "checks": checks.as_dict() if hasattr(checks, "as_dict") else dict(checks)}
+    sim = mission.simulation
+    doc: dict[str, Any] = {"scenario": sc.name, "seed": mission.seed, "plan": plan_block, "stress": stress_block,
+                           "simulation": _sim_block(sim) if sim is not None else None}
+    if sim is not None:
+        est = sim.final_estimate
+        doc["radiation"] = {
+            "peak_dose_rate": _num(sim.metrics.peak_dose_rate),
+            "source_estimate": ({k: _num(est[k]) for k in ("x", "y", "strength", "error_m")} if est else None),
+            "source_estimate_std_m": _num(est["std_m"]) if est else None,
+            "dose_rate_unit": "uSv/h",
+        }
+    else:
+        doc["radiation"] = None
+    doc["timings_s"] = {k: _num(mission.timings.get(k)) for k in ("plan", "smooth", "stress", "simulate", "report", "total")}
+    doc["failure"] = mission.failure
+    if mission.baseline is not None and sim is not None:
+        doc["speed_limit_comparison"] = comparison(sim, mission.baseline)
+    return doc
+
+
+def write_summary(mission, out_dir: Path) -> Path:
+    """Write ``summary.json``; returns its path."""
+    path = Path(out_dir) / "summary.json"
+    path.write_text(json.dumps(summary(mission), indent=2) + "\n")
+    return path
+
+
+def write_report(mission, out_dir: Path, animation: bool = True, t_start: float | None = None,
+                 frames: int = 120) -> list[Path]:
+    """Write every figure, the animation (unless disabled) and ``summary.json`` into ``out_dir``.
+
+    ``timings_s.report`` covers the figures and animation; ``total`` is updated to include it.
+    """
+    from formplan import plotting
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    written = plotting.write_figures(mission, out_dir)
+    if animation and mission.simulation is not None:
+        written += plotting.write_animation(mission.simulation, out_dir, frames=frames)
+    mission.timings["report"] = time.perf_counter() - t0
+    mission.timings["total"] = mission.timings.get("total", 0.0) + mission.timings["report"]
+    if t_start is not None:
+        mission.timings["total"] = time.perf_counter() - t_start
+    written.append(write_summary(mission, out_dir))
+    return written
