@@ -479,6 +479,8 @@ def time_parameterize(
 
     def u_hi(k: int, x: float) -> float:
         m = moving[k]
+        if not m.any():                # a cusp where no robot moves: nothing bounds u
+            return math.inf
         return float(np.min((lim.a_max - alpha[k, m] * x) / beta[k, m]))
 
     x = x_mvc.copy()
@@ -506,7 +508,8 @@ def time_parameterize(
     t = np.r_[0.0, np.cumsum(2.0 * h / denom)]
     sdd = np.r_[(x[1:] - x[:-1]) / (2.0 * h), 0.0]
     rates = dy * sd[:, None]
-    v_lim = np.minimum(lim.v_max, np.sqrt(x_mvc) * beta.max(axis=1))
+    bmax = beta.max(axis=1)
+    v_lim = np.where(bmax > 0, np.minimum(lim.v_max, np.sqrt(x_mvc) * bmax), lim.v_max)
     s_out = s_in if s_in is not None else np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(position, axis=0), axis=1))]
     return TimedReference(
         t=t, s=s_out, position=position, heading=heading, scale=scale, scale_y=sy, shape=shape,
