@@ -50,7 +50,7 @@ from scipy.spatial.distance import pdist
 from formplan.errors import FormplanError
 from formplan.follower import FollowerLaw
 from formplan.formation import Formation
-from formplan.kinematics import SphericalRobot
+from formplan.kinematics import SphericalRobot, integrate
 from formplan.radiation import (DetectorSpec, Detectors, EstimatorSettings, RadiationField, SourceEstimator)
 from mpc import FormationMPC, MPCSettings, TimedReference, TimingLimits, time_parameterize
 
@@ -410,7 +410,14 @@ class SphericalRobots:
             q = q.copy()
             q[near, 3] = 0.0
             self.reanchors += int(near.sum())
-        q_new, _ = self.model.step(q, v_cmd, dt)
+        # motor rates from the attitude half a step ahead: under a zero-order hold the heading turns
+        # during the step (psi_dot = phi_dot sin beta), and rates computed at its start miss the
+        # commanded velocity by up to 10 % (measured); the midpoint makes the miss second order
+        m = self.model
+        w0, _, _ = m.command(q, v_cmd)
+        q_mid = integrate(q, w0, m.radius, 0.5 * dt)
+        w, _, _ = m.command(q_mid, v_cmd)
+        q_new = integrate(q, w, m.radius, dt)
         return q_new, (q_new[:, :2] - q[:, :2]) / dt
 
 
