@@ -86,6 +86,11 @@ __all__ = [
 DEFAULT_TOL = 1e-8
 #: Normalised margins at or below this are treated as zero: no stress of rank n - 3.
 MARGIN_TOL = 1e-9
+#: When the interior point loses definiteness with the bound on the optimum below this, the
+#: optimum is zero to round-off (the design is numerically not universally rigid).
+NUMERIC_ZERO_MARGIN = 1e-7
+#: ``method="auto"`` falls back to the cvxpy SDP only up to this many robots (Clarabel: 47 s at n = 100).
+SDP_FALLBACK_MAX_N = 120
 
 
 class StressInfeasibleError(FormationError):
@@ -626,6 +631,7 @@ class _Solution:
     solver: str
     iterations: int
     infeasible: bool
+    x: np.ndarray | None = None  # primal matrix (n-3 x n-3): the certificate used by suggest_edges
 
 
 def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
@@ -698,16 +704,24 @@ def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
     x = eye / nk
     s_mat = k0 - y[p] * eye
     status, infeasible, it = "max_iterations", False, 0
+    last_ub, last = np.inf, (x, y, s_mat)
     for it in range(1, max_iter + 1):
         ls, info = sla.lapack.dpotrf(s_mat, lower=True, clean=True)
         lx, info_x = sla.lapack.dpotrf(x, lower=True, clean=True)
         if info or info_x:
-            status = "numerical error (lost positive definiteness)"
+            # Lost definiteness near the end: if the bound on the optimum was already at the level of
+            # round-off, the optimum is zero -- the graph is numerically not universally rigid.
+            if last_ub <= NUMERIC_ZERO_MARGIN:
+                status, infeasible = "infeasible", True
+            else:
+                status = "numerical error (lost positive definiteness)"
+            x, y, s_mat = last
             break
         s_inv, _ = sla.lapack.dpotri(ls, lower=True)
         s_inv = np.tril(s_inv) + np.tril(s_inv, -1).T
         gap = float(np.sum(x * s_mat))
         lam = float(y[p])
+        last_ub, last = lam + gap, (x, y, s_mat)
         r_p = b - a_op(x)
         feas = float(np.linalg.norm(r_p))
         if gap <= max(abs_gap, rel_gap * abs(lam)) and feas <= 1e-8:
@@ -758,7 +772,7 @@ def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
         s_mat = 0.5 * (s_mat + s_mat.T) - y[p] * eye
     c_full = c0 + (np.eye(d) - 2.0 * np.outer(v, v))[:, 1:] @ y[:p]
     lam = float(y[p])
-    return _Solution(z @ c_full, lam, status, "ipm", it, infeasible or (status == "optimal" and lam <= MARGIN_TOL))
+    return _Solution(z @ c_full, lam, status, "ipm", it, infeasible or (status == "optimal" and lam <= MARGIN_TOL), x)
 
 
 def _solve_sdp(pb: _Problem, solver: str) -> _Solution:
@@ -862,6 +876,10 @@ def _design(formation: Formation, method: str, solver: str | None, tol: float, s
         sol = _solve_pd(pb)
         if sol.status not in ("optimal", "infeasible"):
             attempts.append(f"ipm: {sol.status} after {sol.iterations} iterations")
+            if method == "auto" and formation.n > SDP_FALLBACK_MAX_N:
+                attempts.append(f"the SDP fallback is skipped above n = {SDP_FALLBACK_MAX_N} (it takes "
+                                "minutes there); ask for method='sdp' explicitly to try it")
+                raise StressSolverError("stress design failed: " + "; ".join(attempts))
             sol = None if method == "auto" else sol
     if sol is None or method == "sdp":
         solvers = [solver] if solver else ["CLARABEL", "SCS"]
@@ -912,15 +930,50 @@ def _raise_infeasible(formation: Formation, margin: float, suggest: bool, why: s
     raise StressInfeasibleError(reasons, margin, edges)
 
 
-def _best_margin(formation: Formation) -> float:
+def _solve_for_repair(formation: Formation) -> tuple[float, _Solution | None, _Problem | None]:
     try:
         _check_graph(formation)
     except FormationError:
-        return -np.inf
+        return -np.inf, None, None
     pb = _Problem.build(formation)
     if pb.z.shape[1] == 0 or float(np.max(np.abs(pb.tau), initial=0.0)) < 1e-12:
-        return -np.inf
-    return _solve_pd(pb).margin
+        return -np.inf, None, pb
+    sol = _solve_pd(pb)
+    if sol.status not in ("optimal", "infeasible"):
+        return -np.inf, None, pb
+    return sol.margin, sol, pb
+
+
+def _edge_scores(formation: Formation, pb: _Problem, sol: _Solution,
+                 cands: list[tuple[int, int]]) -> np.ndarray:
+    """First-order gain of the optimal margin per unit weight on each candidate edge.
+
+    At the optimum the Lagrangian is stationary in every existing edge weight:
+    ``a_e^T G_X a_e = E_e^T mu + 2 nu`` (``G_X = Q X Q^T``, ``E_e`` the edge's column of the
+    equilibrium map). The multipliers ``mu, nu`` follow by least squares; a new edge's reduced gradient
+    ``a_e^T G_X a_e - E_e^T mu - 2 nu`` is the rate at which a small weight on it raises the margin.
+    """
+    n = formation.n
+    r = _whiten(formation.r)
+    g = pb.q @ sol.x @ pb.q.T
+
+    def columns(ii: np.ndarray, jj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cols = np.zeros((len(ii), 2 * n + 1))
+        d = r[jj] - r[ii]
+        k = np.arange(len(ii))
+        for c in range(2):
+            cols[k, 2 * ii + c] += d[:, c]
+            cols[k, 2 * jj + c] -= d[:, c]
+        cols[:, 2 * n] = 2.0
+        gv = g[ii, ii] + g[jj, jj] - 2.0 * g[ii, jj]
+        return cols, gv
+
+    cols, gv = columns(pb.i, pb.j)
+    mult = np.linalg.lstsq(cols, gv, rcond=None)[0]
+    ci = np.array([c[0] for c in cands])
+    cj = np.array([c[1] for c in cands])
+    ccols, cg = columns(ci, cj)
+    return np.abs(cg - ccols @ mult)
 
 
 def _two_hop_candidates(formation: Formation, extra: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -938,13 +991,14 @@ def _two_hop_candidates(formation: Formation, extra: list[tuple[int, int]]) -> l
 
 
 def suggest_edges(formation: Formation, *, max_edges: int | None = None,
-                  candidates: int = 12) -> list[tuple[int, int]]:
+                  candidates: int = 30, min_margin: float = 0.0) -> list[tuple[int, int]]:
     """Propose edges that make the formation admit a valid stress (short 2-hop edges, fewest first).
 
-    Greedy: first every node with fewer than 3 neighbours gets its shortest 2-hop edges; then, round
-    by round, the ``candidates`` shortest 2-hop non-edges are each tried; the shortest one that makes the
-    design feasible wins, otherwise the one that raises the best margin most is kept and the next round
-    starts. Each trial is an interior-point solve, so this costs about ``candidates x rounds`` designs.
+    Greedy, one design per added edge: first every node with fewer than 3 neighbours gets its
+    shortest 2-hop edges; then, while the best margin is (numerically) zero, the optimal primal
+    matrix of the design SDP scores the ``candidates`` shortest 2-hop non-edges by the first-order gain
+    of the margin per unit weight (the reduced gradient, see ``_edge_scores``), and the best-scoring
+    one is added. Without a certificate (no self-stress at all yet) the shortest candidate is added.
 
     Parameters
     ----------
@@ -953,12 +1007,15 @@ def suggest_edges(formation: Formation, *, max_edges: int | None = None,
     max_edges:
         Give up after this many added edges (default ``n``).
     candidates:
-        How many of the shortest 2-hop candidates to try per round.
+        How many of the shortest 2-hop non-edges compete in each round.
+    min_margin:
+        Keep adding edges until the normalised margin reaches this (default: just feasible). A
+        margin far below 1 means a nearly flexible formation: large weights, slow distributed law.
 
     Returns
     -------
     list of (i, j)
-        Edges to add (empty when the formation is already feasible).
+        Edges to add, in the order chosen (empty when the formation is already feasible).
 
     Raises
     ------
@@ -978,35 +1035,40 @@ def suggest_edges(formation: Formation, *, max_edges: int | None = None,
     for k in np.flatnonzero(deg < 3):
         while deg[k] < 3:
             cands = [c for c in _two_hop_candidates(formation, added) if k in c]
-            if not cands:  # isolated pair etc.: fall back to the nearest non-neighbour
+            if not cands:  # no 2-hop partner: the nearest non-neighbour
                 f = with_edges(added)
                 nb = set(f.neighbours(int(k)).tolist()) | {int(k)}
                 dist = np.linalg.norm(formation.r - formation.r[k], axis=1)
                 other = next(int(v) for v in np.argsort(dist) if int(v) not in nb)
-                cands = [tuple(sorted((int(k), other)))]
+                cands = [(min(int(k), other), max(int(k), other))]
             e = cands[0]
             added.append(e)
             deg[e[0]] += 1
             deg[e[1]] += 1
-    margin = _best_margin(with_edges(added))
-    while margin <= MARGIN_TOL:
-        if len(added) >= max_edges:
-            raise StressInfeasibleError([f"no repair found with {max_edges} added edges "
-                                         f"(best margin {margin:.2e})"], margin, None)
-        cands = _two_hop_candidates(formation, added)[:candidates]
-        if not cands:
-            raise StressInfeasibleError(["no 2-hop edge left to add"], margin, None)
-        best, best_m = None, -np.inf
-        for cand in cands:
-            m_c = _best_margin(with_edges(added + [cand]))
-            if m_c > MARGIN_TOL:
-                best, best_m = cand, m_c
-                break
-            if m_c > best_m:
-                best, best_m = cand, m_c
-        added.append(best)
-        margin = best_m
+    with blas_threads(1):
+        margin, sol, pb = _solve_for_repair(with_edges(added))
+        while margin <= max(MARGIN_TOL, min_margin) or not _valid(with_edges(added), sol):
+            if len(added) >= max_edges:
+                raise StressInfeasibleError([f"no repair found with {max_edges} added edges "
+                                             f"(best margin {margin:.2e})"], margin, None)
+            cands = _two_hop_candidates(formation, added)[:candidates]
+            if not cands:
+                raise StressInfeasibleError(["no 2-hop edge left to add"], margin, None)
+            if sol is None or sol.x is None:
+                best = cands[0]
+            else:
+                best = cands[int(np.argmax(_edge_scores(with_edges(added), pb, sol, cands)))]
+            added.append(best)
+            margin, sol, pb = _solve_for_repair(with_edges(added))
     return added
+
+
+def _valid(formation: Formation, sol: _Solution | None) -> bool:
+    if sol is None or sol.infeasible:
+        return False
+    omega = stress_matrix(formation.n, formation.edges, sol.weights)
+    tr = float(np.trace(omega))
+    return tr > 0 and verify(formation, omega * (formation.n - 3) / tr).passed
 
 
 def lateration_edges(r: np.ndarray, k: int = 3, order: np.ndarray | None = None) -> np.ndarray:

@@ -349,3 +349,13 @@ def test_cli_infeasible_exits_2_with_reason_and_suggestions(tmp_path, capsys):
     assert doc["feasible"] is False and doc["suggested_edges"]
     assert "adding edges" in cap.err
     assert main(["stress", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_repair_of_a_nearly_flexible_lateration_graph_reaches_the_requested_margin():
+    f = random_formation(30, 0, k=3)  # optimum ~1e-10: numerically not universally rigid
+    with pytest.raises(StressInfeasibleError):
+        design_stress(f)
+    added = suggest_edges(f, min_margin=1e-4)
+    d = design_stress(Formation(f.r, np.vstack([f.edges, added]), f.leaders))
+    assert_valid(d)
+    assert d.margin >= 1e-4
