@@ -84,6 +84,15 @@ class APFRRTstarSettings:
         Seed of the planner's random generator (``None``: fresh entropy).
     min_distance:
         Floor on ``d(x)`` in eq. (8) [m], so a node grazing an obstacle gets a finite push.
+    repulsion:
+        ``"full"``: eq. (8) as it stands (with the sign pushing away). ``"sideways"``: the part of the
+        repulsion that points against the attraction is dropped, so the field deflects the step
+        around an obstacle but never turns it back; this keeps the tree entering narrow passages
+        whose entrance faces the step (a wall face would otherwise push every step back out).
+    max_repulsion:
+        Saturate ``|U_rep|`` at this multiple of ``rho k_att`` (``None``: unbounded, as eq. (8)). With
+        the ``1/d^3`` of eq. (8) the field grows without bound where clearance is small (a formation
+        threading a passage has a few decimetres): saturation keeps the step making progress.
     min_separation:
         A repelled new point closer than ``min_separation * range`` to an existing node is dropped:
         where the repulsion dominates, the step points the same way whatever the sample, and would
@@ -107,6 +116,8 @@ class APFRRTstarSettings:
     seed: int | None = None
     min_distance: float = 1e-2
     min_separation: float = 0.05
+    repulsion: str = "full"
+    max_repulsion: float | None = None
     clearance_lipschitz: float | None = None
 
     def __post_init__(self) -> None:
@@ -119,6 +130,10 @@ class APFRRTstarSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise bad(name, "must be a positive number")
+        if self.repulsion not in ("full", "sideways"):
+            raise bad("repulsion", "must be 'full' or 'sideways'")
+        if self.max_repulsion is not None and not (math.isfinite(self.max_repulsion) and self.max_repulsion > 0):
+            raise bad("max_repulsion", "must be a positive number or None")
         if not 0.0 <= self.min_separation < 1.0:
             raise bad("min_separation", "must be in [0, 1)")
         if not (math.isfinite(self.k_rep) and self.k_rep >= 0):
@@ -198,7 +213,7 @@ class APFRRTstar(ob.Planner):
     ----------
     si:
         The OMPL space information (any RealVector / SO2 / SE2 / compound space).
-    goal_bias, range, k_att, k_rep, influence_range, rewire, rewire_factor, max_iterations, seed:
+    goal_bias, range, k_att, k_rep, influence_range, rewire, rewire_factor, max_iterations, seed, repulsion, max_repulsion:
         See :class:`APFRRTstarSettings`.
     obstacle_info:
         An object with ``clearance_and_direction(v)`` (:class:`ObstacleInfo`), or ``None``.
@@ -244,7 +259,7 @@ class APFRRTstar(ob.Planner):
     def __init__(self, si: ob.SpaceInformation, goal_bias: float = 0.3, range: float = 3.0,  # noqa: A002
                  k_att: float = 1.0, k_rep: float = 10.0, influence_range: float = 5.0,
                  rewire: str = "knearest", rewire_factor: float = 1.1, max_iterations: int | None = None,
-                 seed: int | None = None, obstacle_info: ObstacleInfo | None = None,
+                 seed: int | None = None, repulsion: str = "full", max_repulsion: float | None = None, obstacle_info: ObstacleInfo | None = None,
                  clearance_lipschitz: float | None = None, extension_adapter: ExtensionAdapter | None = None,
                  name: str = "APFRRTstar") -> None:
         super().__init__(si, name)
@@ -252,7 +267,8 @@ class APFRRTstar(ob.Planner):
         self.settings = APFRRTstarSettings(goal_bias=goal_bias, range=range, k_att=k_att, k_rep=k_rep,
                                            influence_range=influence_range, rewire=rewire,
                                            rewire_factor=rewire_factor, max_iterations=max_iterations,
-                                           seed=seed, clearance_lipschitz=clearance_lipschitz)
+                                           seed=seed, clearance_lipschitz=clearance_lipschitz,
+                                           repulsion=repulsion, max_repulsion=max_repulsion)
         if obstacle_info is not None and not callable(getattr(obstacle_info, "clearance_and_direction", None)):
             raise TypeError("obstacle_info: needs a clearance_and_direction(state_vector) method")
         self.obstacle_info = obstacle_info
@@ -435,7 +451,18 @@ class APFRRTstar(ob.Planner):
             if d <= s.influence_range:
                 d = max(d, s.min_distance)
                 mag = s.range * s.k_rep * (1.0 / d - 1.0 / s.influence_range) / d ** 3  # eq. (8), pushing away
-                force[:2] += mag * self._dir[i_near]
+                rep = mag * self._dir[i_near]
+                if s.repulsion == "sideways":
+                    att = force[:2]
+                    back = float(rep @ att)
+                    if back < 0.0 and float(att @ att) > 0.0:
+                        rep = rep - (back / float(att @ att)) * att  # drop the part that pushes back
+                if s.max_repulsion is not None:
+                    cap = s.max_repulsion * s.range * s.k_att
+                    nrep = float(np.sqrt(rep @ rep))
+                    if nrep > cap:
+                        rep = rep * (cap / nrep)  # saturated field
+                force[:2] += rep
                 repelled = True
         norm = float(m.norm(force))
         if norm > s.range:

@@ -1,0 +1,134 @@
+"""``formplan plan SCENARIO``: plan the formation's pose (or the point robot), smooth, report, draw."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+from formplan.errors import FormplanError
+
+OUTPUTS = ("plan.json", "path.png")
+
+
+class OutputExistsError(FormplanError):
+    """The output directory already holds results and ``--force`` was not given."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ompl_planners import planner_names
+
+    p = sub.add_parser(
+        "plan", help="plan a path for a scenario with APF-RRT* or a stock OMPL planner",
+        description="Plan the formation's pose (x, y, heading, scale) from the scenario's start to its goal "
+                    "with the goal-biased APF-RRT* (default) or any stock OMPL planner on the same space and "
+                    "footprint checker; re-check the path at fine resolution, smooth it with Bézier corner "
+                    "cuts (every sample re-checked), print a summary and write DIR/plan.json and DIR/path.png "
+                    "(map, tree, raw and smoothed path, formation footprints). Exit 0 on success, 1 when no "
+                    "path was found, 2 on bad input.")
+    p.add_argument("scenario", metavar="SCENARIO", help="built-in name (see `formplan scenarios`) or YAML path")
+    p.add_argument("--planner", metavar="NAME", default=None,
+                   help=f"planner (default: the scenario's); one of: {', '.join(planner_names())}")
+    p.add_argument("--time", metavar="T", type=float, default=None,
+                   help="planning time limit in seconds (default: the scenario's planner.time_limit)")
+    p.add_argument("--seed", metavar="N", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: ./plan-SCENARIO)")
+    p.add_argument("--force", action="store_true", help="overwrite plan.json / path.png already in DIR")
+    p.add_argument("--first", action="store_true",
+                   help="stop at the first solution instead of improving it until the time limit")
+    p.add_argument("--no-smooth", action="store_true", help="skip the Bézier smoothing")
+    p.set_defaults(func=run)
+
+
+def _check_out(out: Path, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"--out {out} exists and is not a directory")
+    clash = [n for n in OUTPUTS if (out / n).exists()]
+    if clash and not force:
+        raise OutputExistsError(f"{out} already holds {', '.join(clash)}; choose another --out or pass --force")
+
+
+def _with_progress(fn, seconds: float):
+    """Run ``fn()`` while a progress bar counts the planning time (only on a terminal)."""
+    from tqdm import tqdm
+
+    done = threading.Event()
+
+    def tick(bar) -> None:
+        t0 = time.perf_counter()
+        while not done.wait(0.1):
+            bar.n = min(seconds, round(time.perf_counter() - t0, 1))
+            bar.refresh()
+
+    if not sys.stderr.isatty() or seconds < 2.0:
+        return fn()
+    with tqdm(total=seconds, unit="s", desc="planning", leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s") as bar:
+        th = threading.Thread(target=tick, args=(bar,), daemon=True)
+        th.start()
+        try:
+            return fn()
+        finally:
+            done.set()
+            th.join()
+
+
+def run(args: argparse.Namespace) -> int:
+    from ompl import util as ou
+
+    from formplan.planning import PlannerNameError, build_problem, plan
+    from formplan.plotting_plan import plot_plan
+    from formplan.scenario import load_scenario
+    from formplan.smoothing import SmoothingSettings, smooth_path
+    from ompl_planners import planner_names
+
+    if args.time is not None and not args.time > 0:
+        raise FormplanError(f"--time: must be positive, got {args.time}")
+    sc = load_scenario(args.scenario)
+    name = (args.planner or sc.planner.name).lower()
+    if name.replace("-", "").replace("_", "") not in planner_names():
+        raise PlannerNameError(f"unknown planner '{name}'; valid names: {', '.join(planner_names())}")
+    out = Path(args.out) if args.out else Path(f"plan-{sc.name}")
+    _check_out(out, args.force)
+    ou.setLogLevel(ou.LOG_WARN)
+    prob = build_problem(sc)
+    time_limit = float(args.time if args.time is not None else sc.planner.time_limit)
+    res = _with_progress(lambda: plan(sc, name, time_limit=time_limit, seed=args.seed,
+                                      stop_at_first=args.first, problem=prob), time_limit)
+    sm = None
+    if res.solved and sc.planner.smooth and not args.no_smooth:
+        sm = smooth_path(res.path, prob.checker, prob.reach,
+                         SmoothingSettings(step=max(0.01, 0.1 * sc.formation.robot_radius)))
+
+    def fmt(v, spec=".3f", unit=""):
+        return "-" if v is None else f"{v:{spec}}{unit}"
+
+    print(f"scenario        {sc.name}")
+    print(f"planner         {res.planner}  (seed {res.seed}, {time_limit:g} s{' , first solution' if args.first else ''})")
+    print(f"status          {res.status}" + ("" if res.solved or not len(res.path) else
+                                             ("  (path failed the fine re-check)" if res.status == "EXACT_SOLUTION"
+                                              else "  (approximate: does not reach the goal)")))
+    print(f"first solution  {fmt(res.time_to_first_solution, '.3f', ' s')}   iterations {fmt(res.iterations, 'd')}"
+          f"   tree {fmt(None if res.tree is None else len(res.tree.states), 'd')} nodes")
+    if len(res.path):
+        extra = ""
+        if res.path.shape[1] > 2:
+            extra = f", scale {res.path[:, 3].min():.2f}..{res.path[:, 3].max():.2f}"
+        print(f"raw path        {len(res.path)} waypoints, length {res.length:.2f} m, cost {fmt(res.cost, '.2f')}, "
+              f"min clearance {res.min_clearance:.3f} m{extra}")
+    if sm is not None:
+        print(f"smoothed        length {sm.length_after:.2f} m, max curvature {fmt(sm.max_curvature_after, '.3f', ' 1/m')}, "
+              f"min clearance {sm.min_clearance_after:.3f} m, {sm.fallbacks} corner(s) cut less, "
+              f"{'all samples valid' if sm.valid else 'INVALID SAMPLES'}")
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"scenario": sc.name, "time_limit": time_limit, "stop_at_first": bool(args.first),
+           "plan": res.to_dict(), "smoothed": None if sm is None else sm.to_dict()}
+    (out / "plan.json").write_text(json.dumps(doc, indent=1))
+    plot_plan(sc, res, sm, out / "path.png", checker=prob.checker)
+    print(f"wrote           {out / 'plan.json'}, {out / 'path.png'}")
+    if not res.solved:
+        print("no path found", file=sys.stderr)
+        return 1
+    return 0
