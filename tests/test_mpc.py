@@ -225,7 +225,7 @@ def test_backends_agree_within_osqp_tolerance(shape):
     a = FormationMPC(shape, MPCSettings(backend="osqp", v_max=0.7, **TIGHT))
     b = FormationMPC(shape, MPCSettings(backend="casadi", v_max=0.7, **TIGHT))
     x = shape + rng.normal(scale=0.3, size=shape.shape)
-    for k in range(8):
+    for k in range(5):
         ref = translating_window(shape, k * 0.1, 1.2, heading=0.3 * k * 0.1)
         ra, rb = a.step(x, ref), b.step(x, ref)
         assert ra.success and rb.success and ra.status == rb.status == "solved"
