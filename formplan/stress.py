@@ -632,6 +632,7 @@ class _Solution:
     iterations: int
     infeasible: bool
     x: np.ndarray | None = None  # primal matrix (n-3 x n-3): the certificate used by suggest_edges
+    gap: float = float("nan")  # duality gap: the optimum lies in [margin, margin + gap]
 
 
 def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
@@ -711,11 +712,16 @@ def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
         if info or info_x:
             # Lost definiteness near the end: if the bound on the optimum was already at the level of
             # round-off, the optimum is zero -- the graph is numerically not universally rigid.
+            x, y, s_mat = last
+            lam_last = float(y[p])
             if last_ub <= NUMERIC_ZERO_MARGIN:
                 status, infeasible = "infeasible", True
+            elif lam_last > 0 and last_ub - lam_last <= 1e-4 * lam_last:
+                # Both iterates are strictly feasible, so the optimum lies in [lambda, lambda + gap]:
+                # the margin is certified to 1e-4 even though the last step failed.
+                status = "optimal"
             else:
                 status = "numerical error (lost positive definiteness)"
-            x, y, s_mat = last
             break
         s_inv, _ = sla.lapack.dpotri(ls, lower=True)
         s_inv = np.tril(s_inv) + np.tril(s_inv, -1).T
@@ -772,7 +778,8 @@ def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
         s_mat = 0.5 * (s_mat + s_mat.T) - y[p] * eye
     c_full = c0 + (np.eye(d) - 2.0 * np.outer(v, v))[:, 1:] @ y[:p]
     lam = float(y[p])
-    return _Solution(z @ c_full, lam, status, "ipm", it, infeasible or (status == "optimal" and lam <= MARGIN_TOL), x)
+    gap_final = float(np.sum(x * s_mat))
+    return _Solution(z @ c_full, lam, status, "ipm", it, infeasible or (status == "optimal" and lam <= MARGIN_TOL), x, gap_final)
 
 
 def _solve_sdp(pb: _Problem, solver: str) -> _Solution:
