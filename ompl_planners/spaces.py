@@ -99,6 +99,7 @@ class SpaceMetric:
         self.space = space
         blocks: list[Block] = []
         self.dim = _flatten(space, 0, 1.0, blocks)
+        space.setup()  # OMPL computes the value locations copyFromReals needs here (idempotent)
         if self.dim != int(space.getDimension()):
             raise TypeError(f"space: flattened dimension {self.dim} != getDimension() {space.getDimension()}")
         self.blocks = tuple(blocks)

@@ -25,7 +25,8 @@ def _goal_biased(si: ob.SpaceInformation, **kw: Any) -> ob.Planner:
     return APFRRTstar(si, **kw)
 
 
-#: name -> (constructor, one-line description); names are lower case.
+#: name -> (constructor, one-line description); names are lower case. AORRTC is left out on purpose:
+#: in OMPL 2.0.1 destroying an AORRTC that never ran ``setup`` segfaults the process.
 _STOCK: dict[str, tuple[Callable[[ob.SpaceInformation], ob.Planner], str]] = {
     "rrt": (og.RRT, "RRT (LaValle 1998), goal-biased"),
     "rrtconnect": (og.RRTConnect, "bidirectional RRT-Connect"),
@@ -33,7 +34,6 @@ _STOCK: dict[str, tuple[Callable[[ob.SpaceInformation], ob.Planner], str]] = {
     "informedrrtstar": (og.InformedRRTstar, "Informed RRT*"),
     "sorrtstar": (og.SORRTstar, "Sorted Informed RRT*"),
     "bitstar": (og.BITstar, "Batch Informed Trees"),
-    "aorrtc": (og.AORRTC, "asymptotically optimal RRT-Connect"),
     "prm": (og.PRM, "Probabilistic RoadMap"),
     "prmstar": (og.PRMstar, "PRM*"),
     "fmt": (og.FMT, "Fast Marching Tree"),
