@@ -32,8 +32,8 @@ Live source estimate
 from every robot's counts so far (background known). The Poisson log-likelihood of counts ``c_j``
 with exposures ``t_j`` at positions ``p_j`` is ``L = sum_j c_j log(lambda_j t_j) - lambda_j t_j``.
 
-1. *Data.* Each robot's counts are binned over ``bin_time`` (0.25 s): summed counts, summed
-   exposure, mean position. At 1 m/s a bin spans 0.25 m, small against the distances that carry
+1. *Data.* Each robot's counts are binned over ``bin_time`` (0.5 s): summed counts, summed
+   exposure, mean position. At 1 m/s a bin spans 0.5 m, small against the distances that carry
    information.
 2. *Grid search* (every ``grid_interval`` s, or when the local optimum lost): for a fixed position
    the log-likelihood is concave in ``S``, so it is profiled out with a vectorised Newton solve at
@@ -355,9 +355,9 @@ class EstimatorSettings:
     """
 
     bounds: np.ndarray
-    bin_time: float = 0.25
+    bin_time: float = 0.5
     update_interval: float = 1.0
-    grid_interval: float = 15.0
+    grid_interval: float = 20.0
     grid_step: float = 2.5
     grid_bin_time: float = 4.0
     min_strength: float = 1.0
@@ -589,7 +589,7 @@ class SourceEstimator:
         jac = np.column_stack([-(strength * dg_dd / d)[:, None] * diff, g])     # d lambda / d(x, y, S)
         return (jac * (t / lam)[:, None]).T @ jac
 
-    def _refine(self, x0: np.ndarray, p, c, t, iters: int = 30) -> tuple[np.ndarray, float]:
+    def _refine(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
         """Fisher scoring on ``theta = (x, y, log S)`` from ``x0`` with step halving; returns (theta, nll)."""
         b = self.settings.bounds
         lo = np.array([b[0, 0], b[1, 0], math.log(self.settings.min_strength)])

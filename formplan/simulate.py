@@ -50,7 +50,7 @@ from scipy.spatial.distance import pdist
 from formplan.errors import FormplanError
 from formplan.follower import FollowerLaw
 from formplan.formation import Formation
-from formplan.kinematics import SphericalRobot, integrate
+from formplan.kinematics import SphericalRobot, forward_kinematics, integrate
 from formplan.radiation import (DetectorSpec, Detectors, EstimatorSettings, RadiationField, SourceEstimator)
 from mpc import FormationMPC, MPCSettings, TimedReference, TimingLimits, time_parameterize
 
@@ -147,7 +147,7 @@ class SimulationSettings:
     reference_speed: float = 0.8
     tail_time: float = 5.0
     tracker_gain: float = 1.0
-    estimate_interval: float = 1.0
+    estimate_interval: float = 2.0
     converge_threshold: float = 0.5
     converge_window: float = 5.0
     robot_radius: float | None = None
@@ -386,6 +386,7 @@ class SphericalRobots:
                                     max_phi_rate=float(motor_rate_max))
         self.reanchor_cos = float(reanchor_cos)
         self.reanchors = 0
+        self._w_prev: np.ndarray | None = None
 
     @staticmethod
     def initial_pose(positions: np.ndarray) -> np.ndarray:
@@ -413,11 +414,14 @@ class SphericalRobots:
         # motor rates from the attitude half a step ahead: under a zero-order hold the heading turns
         # during the step (psi_dot = phi_dot sin beta), and rates computed at its start miss the
         # commanded velocity by up to 10 % (measured); the midpoint makes the miss second order
+        # (predicted with the previous step's rates: one inverse kinematics per step)
         m = self.model
-        w0, _, _ = m.command(q, v_cmd)
-        q_mid = integrate(q, w0, m.radius, 0.5 * dt)
+        if self._w_prev is None or len(self._w_prev) != len(q):
+            self._w_prev, _, _ = m.command(q, v_cmd)
+        q_mid = q + (0.5 * dt) * forward_kinematics(q, self._w_prev, m.radius)
         w, _, _ = m.command(q_mid, v_cmd)
         q_new = integrate(q, w, m.radius, dt)
+        self._w_prev = w
         return q_new, (q_new[:, :2] - q[:, :2]) / dt
 
 

@@ -1,4 +1,4 @@
-"""``formplan run [SCENARIO] [--out DIR] [--seed N] [--no-animation] [--compare-speed-limits]``.
+"""``formplan run [SCENARIO] [--out DIR] [--seed N] [--no-animation] [--compare-speed-limits] [--planner NAME]``.
 
 Plan -> smooth -> time -> stress -> simulate -> report, with a progress bar. Exit codes: 0 the
 formation reached the goal without collision; 1 it did not (or no path was found; the partial
@@ -33,6 +33,8 @@ def register(subparsers) -> None:
     p.add_argument("scenario", nargs="?", default="paper-plant", help="built-in name or YAML path (default paper-plant)")
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/<scenario>-<UTC timestamp>/)")
     p.add_argument("--seed", type=int, default=None, help="seed of the planner and the detectors (default: the scenario's)")
+    p.add_argument("--planner", metavar="NAME", help="planner name (default: the scenario's; see `formplan plan --help`)")
+    p.add_argument("--plan-time", type=float, metavar="T", help="planner time limit [s] (default: the scenario's)")
     p.add_argument("--no-animation", action="store_true", help="skip animation.gif (saves ~10-30 s)")
     p.add_argument("--compare-speed-limits", action="store_true",
                    help="also run the paper's baseline (no turn/scale limits, proportional leaders) and compare")
@@ -95,7 +97,15 @@ def run(args: argparse.Namespace) -> int:
     out = _out_dir(args, sc.name)
     bar = _Progress(not args.quiet and sys.stderr.isatty())
     try:
-        mission = run_mission(sc, seed=args.seed, compare_speed_limits=args.compare_speed_limits, progress=bar)
+        plan_kwargs = {}
+        if args.planner:
+            plan_kwargs["planner"] = args.planner
+        if args.plan_time is not None:
+            if not args.plan_time > 0:
+                raise FormplanError(f"--plan-time: must be positive, got {args.plan_time}")
+            plan_kwargs["time_limit"] = args.plan_time
+        mission = run_mission(sc, seed=args.seed, compare_speed_limits=args.compare_speed_limits, progress=bar,
+                              plan_kwargs=plan_kwargs)
     finally:
         bar.close()
     out.mkdir(parents=True, exist_ok=True)

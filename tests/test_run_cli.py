@@ -1,0 +1,125 @@
+"""``formplan run`` end to end on a small scenario this test writes, and its failure modes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from formplan.cli import main
+
+MINI = """
+name: mini
+map:
+  bounds: [[0, 34], [0, 34]]
+  obstacles:
+    - {type: box, name: block, center: [17, 13], size: [6, 4]}
+    - {type: circle, name: tank, center: [27, 27], radius: 0.5}
+formation:
+  r: [[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]]
+  edges: [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [2, 4], [2, 5], [3, 4], [3, 5], [1, 6], [4, 6], [5, 6]]
+  leaders: [0, 1, 2]
+  robot_radius: 0.3
+  initial_positions: [[6, 6], [3.5, 4.5], [7.5, 3.5], [2, 3.5], [7, 2], [1, 2], [6, 1]]
+mission:
+  start: {position: [6, 6], heading: 0.0, scale: 1.0}
+  goal: {position: [27, 27], heading: 0.7853981633974483, scale: 1.0}
+planner: {name: rrtconnect, time_limit: 3, seed: 1}
+radiation:
+  sources: [{position: [27, 27], strength: 1.0e+8}]
+"""
+
+KEYS = {
+    "scenario", "seed", "plan", "stress", "simulation", "radiation", "timings_s",
+}
+PLAN = {"planner", "status", "time_to_first_solution_s", "iterations", "path_length_m", "smoothed_length_m",
+        "min_clearance_m"}
+SIM = {"duration_s", "steps", "reached_goal", "convergence_time_s", "tracking_error_max_after_convergence_m",
+       "tracking_error_rms_m", "min_robot_obstacle_clearance_m", "min_robot_robot_distance_m", "max_robot_speed_mps",
+       "speed_limit_mps", "mpc_fallbacks"}
+TIMINGS = {"plan", "smooth", "stress", "simulate", "report", "total"}
+
+
+@pytest.fixture()
+def mini(tmp_path: Path) -> Path:
+    p = tmp_path / "mini.yaml"
+    p.write_text(MINI)
+    return p
+
+
+def test_run_small_mission_end_to_end(mini: Path, tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", str(mini), "--out", str(out), "--seed", "3", "--no-animation", "--compare-speed-limits"])
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads((out / "summary.json").read_text())
+    assert KEYS <= set(doc)
+    assert PLAN <= set(doc["plan"]) and SIM <= set(doc["simulation"]) and TIMINGS <= set(doc["timings_s"])
+    assert {"margin", "checks"} <= set(doc["stress"])
+    assert {"peak_dose_rate", "source_estimate"} <= set(doc["radiation"])
+    assert set(doc["radiation"]["source_estimate"]) == {"x", "y", "strength", "error_m"}
+    assert doc["scenario"] == "mini" and doc["seed"] == 3
+    sim = doc["simulation"]
+    assert sim["reached_goal"] and sim["min_robot_obstacle_clearance_m"] > 0
+    assert sim["min_robot_robot_distance_m"] > 0.6
+    assert doc["radiation"]["source_estimate"]["error_m"] < 1.0
+    cmp_ = doc["speed_limit_comparison"]
+    assert cmp_["speed_limited"]["tracking_error_max_in_motion_m"] <= cmp_["baseline_no_speed_limits"]["tracking_error_max_in_motion_m"]
+    for f in ("path.png", "trajectory.png", "tracking_error.png", "velocity_x.png", "velocity_y.png", "dose.png",
+              "source_estimate.png", "speed_limit_comparison.png"):
+        assert (out / f).stat().st_size > 1000, f
+    assert not (out / "animation.gif").exists()
+    # never overwrite a run without being asked: exit 2, one line
+    assert main(["run", str(mini), "--out", str(out), "--no-animation"]) == 2
+    assert "already holds" in capsys.readouterr().err
+
+
+def test_animation_is_written(mini: Path, tmp_path: Path):
+    from formplan.pipeline import run_mission
+    from formplan.plotting import write_animation
+    from formplan.scenario import load_scenario
+
+    import numpy as np
+
+    sc = load_scenario(mini)
+    path = np.array([[6.0, 6.0, 0.0, 1.0], [12.0, 6.0, 0.0, 1.0]])
+    m = run_mission(sc, path=path)
+    files = write_animation(m.simulation, tmp_path, frames=6)
+    gif = tmp_path / "animation.gif"
+    assert gif in files and gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_unreachable_goal_exits_1_with_partial_outputs(tmp_path: Path, capsys):
+    walled = MINI.replace("    - {type: circle, name: tank, center: [27, 27], radius: 0.5}",
+                          "    - {type: circle, name: tank, center: [27, 27], radius: 0.5}\n"
+                          "    - {type: box, name: moat, center: [22, 26], size: [1, 16]}\n"
+                          "    - {type: box, name: moat2, center: [28, 19], size: [14, 1]}")
+    walled = walled.replace("time_limit: 3", "time_limit: 1")
+    p = tmp_path / "walled.yaml"
+    p.write_text(walled)
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out), "--no-animation"]) == 1
+    assert "no path found" in capsys.readouterr().err
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["failure"].startswith("no path found") and doc["simulation"] is None
+
+
+def test_bad_input_exits_2(tmp_path: Path, capsys):
+    assert main(["run", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")]) == 2
+    buried = MINI.replace("sources: [{position: [27, 27]", "sources: [{position: [17, 13]")
+    p = tmp_path / "buried.yaml"
+    p.write_text(buried)
+    assert main(["run", str(p), "--out", str(tmp_path / "o2"), "--no-animation"]) == 2
+    assert "inside obstacle 'block'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_paper_plant_full_run(tmp_path: Path):
+    out = tmp_path / "pp"
+    code = main(["run", "paper-plant", "--out", str(out), "--no-animation"])
+    doc = json.loads((out / "summary.json").read_text())
+    assert code == 0, doc.get("failure")
+    sim = doc["simulation"]
+    assert sim["reached_goal"] and sim["collision_free"]
+    assert sim["tracking_error_max_in_motion_m"] <= 0.3
+    assert doc["radiation"]["source_estimate"]["error_m"] < 1.0
