@@ -1,0 +1,275 @@
+"""``formplan bench [SCENARIO]``: benchmark APF-RRT* against stock OMPL planners.
+
+Writes, into ``--out DIR``: ``<scenario>.log`` (OMPL's benchmark log format), ``benchmark.db``
+(parsed by OMPL's own ``readBenchmarkLog``; open it in Planner Arena), ``summary.csv`` and
+``summary.md`` (per planner: success rate, median and IQR of time to first solution, final cost
+and clearance), and the box plots ``time.png``, ``cost.png``, ``clearance.png``. The harness and
+its timing rules are described in ``docs/benchmarking.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from formplan.benchmarking import BenchmarkInputError, ScenarioProblemFactory
+
+DEFAULT_PLANNERS = "apfrrtstar,rrtstar,informedrrtstar,rrtconnect,bitstar,prmstar"
+
+#: (file, property, axis label) of the box plots.
+PLOTS = (("time.png", "time to first solution", "time to first solution [s]"),
+         ("cost.png", "best cost", "final solution cost (path length) [m-equiv.]"),
+         ("clearance.png", "min formation clearance", "min formation clearance along the path [m]"))
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench", help="benchmark APF-RRT* against stock OMPL planners (OMPL log, Planner Arena database)",
+        description="Run every planner RUNS times on the scenario's planning problem (same space, same footprint "
+                    "checker, same motion validator for all), each run being a first-solution solve (cost threshold "
+                    "infinite: RRT*, BIT*, PRM* stop at their first solution) and an anytime solve to the time limit. "
+                    "Writes DIR/<scenario>.log in OMPL's benchmark log format, DIR/benchmark.db (OMPL's own reader; "
+                    "open it in Planner Arena), DIR/summary.csv, DIR/summary.md and box plots DIR/time.png, "
+                    "DIR/cost.png, DIR/clearance.png. See docs/benchmarking.md.")
+    p.add_argument("scenario", nargs="?", default="paper-plant", metavar="SCENARIO",
+                   help="built-in name or YAML path (default: paper-plant)")
+    p.add_argument("--planners", default=DEFAULT_PLANNERS,
+                   help=f"comma-separated planner names (default: {DEFAULT_PLANNERS}); "
+                        "`formplan bench --list-planners` lists them")
+    p.add_argument("--planner", action="append", default=[], metavar="SPEC",
+                   help="one more configuration with overrides, NAME:key=value,...[,label=NAME] "
+                        "(e.g. rrtstar:range=5,rewire_factor=1.5,label=RRTstar-r5); repeatable")
+    p.add_argument("--runs", type=int, default=10, help="runs per planner (default 10)")
+    p.add_argument("--time", type=float, default=None, metavar="T",
+                   help="seconds per solve (default: the scenario's planner.time_limit)")
+    p.add_argument("--memory", type=float, default=4096.0, metavar="MB",
+                   help="memory growth limit per solve [MB] (default 4096)")
+    p.add_argument("--seed", type=int, default=1, help="base seed; every run's seed derives from it (default 1)")
+    p.add_argument("--range", type=float, default=None,
+                   help="step size for every planner that has one (default: the scenario's planner.range; "
+                        "0: each planner's own default)")
+    p.add_argument("--goal-bias", type=float, default=None,
+                   help="goal bias for every planner that has one (default: ours the scenario's, stock OMPL's)")
+    p.add_argument("--no-first-solution", action="store_true",
+                   help="skip the first-solution solve (no time to first solution)")
+    p.add_argument("--no-smooth", action="store_true", help="do not smooth the solutions")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default: bench-<scenario>)")
+    p.add_argument("--workers", type=int, default=1, metavar="K",
+                   help="worker processes (default 1; 0 = in this process). Parallel runs share cores: timing is disturbed")
+    p.add_argument("--dask", default=None, metavar="ADDR",
+                   help="run on Dask distributed: a scheduler address (tcp://host:8786) or 'local' for a "
+                        "LocalCluster of --workers processes (needs the 'cluster' extra)")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs in DIR")
+    p.add_argument("--list-planners", action="store_true", help="list the valid planner names and exit")
+    p.set_defaults(func=run)
+
+
+def parse_configs(planners: str, extra: list[str]) -> list[Any]:
+    """The planner configurations of ``--planners`` and ``--planner``; unknown names raise
+    :class:`BenchmarkInputError` listing the valid names."""
+    from ompl_planners import planner_names
+    from ompl_planners.benchmark import BenchmarkError, PlannerConfig
+
+    specs = [s.strip() for s in planners.split(",") if s.strip()] + list(extra)
+    if not specs:
+        raise BenchmarkInputError("--planners: no planner given")
+    valid = planner_names()
+    configs = []
+    for s in specs:
+        try:
+            cfg = PlannerConfig.parse(s)
+        except BenchmarkError as exc:
+            raise BenchmarkInputError(str(exc)) from None
+        if cfg.key not in valid:
+            raise BenchmarkInputError(f"unknown planner '{cfg.name}'; valid names: {', '.join(valid)}")
+        configs.append(cfg)
+    return configs
+
+
+def output_paths(out: Path, name: str) -> dict[str, Path]:
+    """Every file ``formplan bench`` writes into ``out``."""
+    files = {"log": f"{name}.log", "db": "benchmark.db", "csv": "summary.csv", "md": "summary.md",
+             "crashes": "crashes.txt"}
+    files.update({f: f for f, _, _ in PLOTS})
+    return {k: out / v for k, v in files.items()}
+
+
+def run(args: argparse.Namespace) -> int:
+    from ompl_planners import describe_planners
+
+    if args.list_planners:
+        for name, text in describe_planners().items():
+            print(f"{name:<16} {text}")
+        return 0
+    configs = parse_configs(args.planners, args.planner)
+    if args.runs < 1:
+        raise BenchmarkInputError(f"--runs: must be at least 1, got {args.runs}")
+    if args.workers < 0:
+        raise BenchmarkInputError(f"--workers: must be >= 0, got {args.workers}")
+    factory = ScenarioProblemFactory(args.scenario, range=args.range, goal_bias=args.goal_bias,
+                                     smooth=not args.no_smooth)
+    sc = factory.load()
+    time_limit = args.time if args.time is not None else sc.planner.time_limit
+    if not (math.isfinite(time_limit) and time_limit > 0):
+        raise BenchmarkInputError(f"--time: must be a positive number of seconds, got {time_limit}")
+    out = Path(args.out if args.out else f"bench-{sc.name}")
+    paths = output_paths(out, sc.name)
+    existing = [p for p in paths.values() if p.exists()]
+    if existing and not args.force:
+        raise BenchmarkInputError(f"{out} already has {', '.join(p.name for p in existing)}; "
+                                  "use --force to overwrite or another --out")
+    from ompl_planners.benchmark import BenchmarkError, BenchmarkRequest, run_benchmark
+
+    try:
+        request = BenchmarkRequest(time_limit=float(time_limit), memory_limit=float(args.memory), runs=args.runs,
+                                   seed=args.seed, first_solution=not args.no_first_solution,
+                                   experiment=sc.name)
+    except BenchmarkError as exc:
+        raise BenchmarkInputError(str(exc)) from None
+    solves = (2 if request.first_solution else 1) * len(configs) * args.runs
+    print(f"formplan bench: {sc.name}, {len(configs)} planner configurations x {args.runs} runs, "
+          f"{time_limit:g} s per solve (at most ~{solves * time_limit / max(1, args.workers):.0f} s)", file=sys.stderr)
+    if args.workers > 1 or (args.dask and args.dask != "local") or (args.dask == "local" and args.workers != 1):
+        print("formplan bench: warning: parallel runs share cores, caches and memory bandwidth; their times are "
+              "disturbed (compare planners within one campaign only, and use --workers 1 for numbers to publish)",
+              file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.force:
+        for p in existing:
+            p.unlink()
+    from tqdm import tqdm
+
+    client, cluster = _dask_client(args.dask, args.workers) if args.dask else (None, None)
+    try:
+        with tqdm(total=len(configs) * args.runs, unit="run", desc="bench", file=sys.stderr) as bar:
+            try:
+                result = run_benchmark(factory, configs, request, workers=args.workers, client=client,
+                                       progress=lambda rec: bar.update(1))
+            except BenchmarkError as exc:
+                raise BenchmarkInputError(str(exc)) from None
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    write_outputs(result, paths)
+    crashes = [r for r in result.records if r.error]
+    for line in _summary_lines(result):
+        print(line)
+    if crashes:
+        print(f"formplan bench: {len(crashes)} runs reported errors (see {paths['crashes']})", file=sys.stderr)
+    print(f"wrote {paths['log']}, {paths['db']}, {paths['md']}, {paths['csv']} and the box plots in {out}",
+          file=sys.stderr)
+    return 0
+
+
+def _dask_client(address: str, workers: int) -> tuple[Any, Any]:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise BenchmarkInputError("--dask needs Dask distributed: pip install 'formplan[cluster]'") from None
+    if address == "local":
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None)
+        return Client(cluster), cluster
+    try:
+        return Client(address, timeout="20s"), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise BenchmarkInputError(f"--dask: cannot reach a scheduler at {address}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- reports
+def _fmt(v: float, digits: int = 3) -> str:
+    return "–" if not math.isfinite(v) else f"{v:.{digits}g}"
+
+
+def _miqr(q: tuple[float, float, float], digits: int = 3) -> str:
+    med, lo, hi = q
+    if not math.isfinite(med):
+        return "–"
+    return f"{_fmt(med, digits)} [{_fmt(lo, digits)}, {_fmt(hi, digits)}]"
+
+
+def summary_rows(result: Any) -> list[dict[str, Any]]:
+    """One dict per planner configuration (the columns of ``summary.csv``)."""
+    from ompl_planners.benchmark import summarize
+
+    rows = []
+    for s in summarize(result):
+        row = {"planner": s.name, "runs": s.runs, "exact": s.exact, "success_rate": s.success_rate,
+               "first_found": s.first_found, "crashes": s.crashes}
+        for key, q in (("ttfs", s.ttfs), ("cost", s.cost), ("clearance", s.clearance), ("time", s.time),
+                       ("smoothed_length", s.smoothed_length), ("iterations", s.iterations)):
+            row[f"{key}_median"], row[f"{key}_q25"], row[f"{key}_q75"] = q
+        rows.append(row)
+    return rows
+
+
+def _summary_lines(result: Any) -> list[str]:
+    req = result.request
+    head = (f"Benchmark `{req.experiment}`: {req.runs} runs per planner, {req.time_limit:g} s per solve, "
+            f"{req.memory_limit:g} MB, seed {req.seed}, host {result.host}, {result.total_time:.0f} s in all.")
+    lines = [head, "",
+             "| planner | success (exact, anytime) | first solution found | crashes | time to first solution [s] "
+             "median [IQR] | final cost median [IQR] | min clearance [m] median [IQR] | smoothed length median |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in summary_rows(result):
+        ff = "–" if r["first_found"] is None else f"{r['first_found']}/{r['runs']}"
+        lines.append(f"| {r['planner']} | {r['exact']}/{r['runs']} ({100 * r['success_rate']:.0f} %) | {ff} | "
+                     f"{r['crashes']} | {_miqr((r['ttfs_median'], r['ttfs_q25'], r['ttfs_q75']))} | "
+                     f"{_miqr((r['cost_median'], r['cost_q25'], r['cost_q75']), 4)} | "
+                     f"{_miqr((r['clearance_median'], r['clearance_q25'], r['clearance_q75']))} | "
+                     f"{_fmt(r['smoothed_length_median'], 4)} |")
+    return lines
+
+
+def write_outputs(result: Any, paths: dict[str, Path]) -> None:
+    """Write the log, the database, the summaries, the crash list and the plots of ``result``."""
+    result.to_database(paths["db"], paths["log"])
+    rows = summary_rows(result)
+    with paths["csv"].open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
+    notes = ["", "Time to first solution: the first-solution solve (objective cost threshold infinite), same rule for "
+                 "every planner; final cost and clearance: the anytime solve's exact solutions. "
+                 "Crashed runs count as failures. Database: `benchmark.db` (open it in Planner Arena)."]
+    crashes = [(result.planners[r.config_index].name, r.run, r.error) for r in result.records if r.error]
+    if crashes:
+        kinds: dict[tuple[str, str], int] = {}
+        for name, _, err in crashes:
+            kinds[(name, err)] = kinds.get((name, err), 0) + 1
+        notes.append("")
+        notes.append("Errors: " + "; ".join(f"{name}: {err} ({n} runs)" for (name, err), n in kinds.items()))
+        paths["crashes"].write_text("".join(f"{n}\trun {r}\t{e}\n" for n, r, e in crashes))
+    paths["md"].write_text("\n".join(_summary_lines(result) + notes) + "\n")
+    for fname, prop, label in PLOTS:
+        _boxplot(result, prop, label, paths[fname])
+
+
+def _boxplot(result: Any, prop: str, label: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = [p.name for p in result.planners]
+    data = [result.column(i, prop) for i in range(len(names))]
+    data = [d[np.isfinite(d)] for d in data]
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(names) + 1.5), 4.0))
+    shown = [d if len(d) else np.array([np.nan]) for d in data]
+    ax.boxplot(shown, showfliers=True)
+    ax.set_xticks(range(1, len(names) + 1), [f"{n}\n({len(d)}/{result.request.runs})" for n, d in zip(names, data)],
+                  rotation=20, fontsize=8)
+    ax.set_ylabel(label)
+    ax.set_title(f"{result.request.experiment}: {prop} (runs with a value / runs)", fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
