@@ -13,12 +13,21 @@ Follower velocities appear on both sides, so two forms are provided:
 * :meth:`FollowerLaw.centralised` solves the stacked linear system (the reference);
 * :meth:`FollowerLaw.distributed` is what a robot can run: each follower uses its own position and the
   last :class:`MessageBuffer` entries from its neighbours (their positions and velocities as last sent).
-  Evaluating it once per control step is one Jacobi sweep of the linear system per step, so it tracks
-  the centralised velocities with an ``O(dt)`` lag and converges to them as ``dt -> 0`` -- provided the
-  Jacobi iteration contracts (spectral radius of ``I - D^{-1} Omega_ff`` below 1, ``D = diag(gamma)``).
-  Positive definiteness of ``Omega_ff`` alone does not guarantee that, so a relaxation
-  ``v <- (1 - omega) v_prev + omega v_jacobi`` (still neighbour-only) is applied with the optimal
-  ``omega = 2 / (mu_min + mu_max)`` whenever the plain law (``omega = 1``) would not contract.
+  Evaluating it once per control step is one (relaxed) Jacobi sweep of the linear system per step:
+  ``v <- (1 - omega) v_prev + omega v_jacobi``, still neighbour-only.
+
+Stability of the distributed form (derived for this module; checked in the tests). With
+``T = D^{-1} Omega_ff`` (``D = diag(gamma)``, eigenvalues ``0 < mu_min <= ... <= mu_max``, mean 1) and an
+Euler step ``dt``, each eigen-mode of the error obeys ``z^2 - (2 - a (1 + k dt)) z + (1 - a) = 0`` with
+``a = omega mu``: the closed loop is stable iff ``omega mu_max < 4 / (2 + k dt)``. The paper's law
+(``omega = 1``) therefore diverges whenever ``mu_max >= 4 / (2 + k dt)`` -- Zhao's 7-agent design has
+``mu_max = 1.93``, so it is stable at ``dt = 0.05 s`` but not at ``dt = 0.1 s`` (k = 1), and larger
+formations have ``mu_max`` well above 2. The default relaxation ``omega = min(1, 1 / mu_max)`` keeps every
+``a <= 1``: stable for every ``k dt < 2``, no sign-alternating mode; as ``dt -> 0`` every mode with
+``a > 4 k dt`` decays at the centralised rate ``k``, so the distributed form converges to the
+centralised one. Modes with small ``a`` decay only at about ``a / (2 dt)`` per second: for large
+formations (``mu_min / mu_max`` ~ 1e-5 at n = 100) the distributed law is slow in its softest modes
+-- a property of eq. (5) with one message exchange per step, not of the implementation.
 
 Everything is vectorised over robots with sparse matrices over the directed links.
 """
@@ -121,8 +130,8 @@ class FollowerLaw:
     gain:
         ``k > 0`` [1/s]: the tracking error decays like ``exp(-k t)``. The paper uses 1.
     relaxation:
-        ``omega`` of the relaxed distributed form in ``(0, 2)``; ``None`` chooses 1 (the paper's law)
-        when it contracts, else the optimal damping.
+        ``omega`` of the relaxed distributed form in ``(0, 2)``; ``None`` chooses ``min(1, 1/mu_max)``
+        (stable for every ``k dt < 2``, see the module docstring); ``1.0`` is the paper's law exactly.
 
     Attributes
     ----------
@@ -130,9 +139,11 @@ class FollowerLaw:
         Index arrays.
     gamma:
         ``(n_f,)`` the followers' ``gamma_i = Omega_ii``.
+    mu_min, mu_max:
+        Extreme eigenvalues of ``D^{-1} Omega_ff``.
     jacobi_radius:
-        Contraction factor per step of the distributed velocity iteration with the chosen relaxation
-        (< 1 means the distributed form converges to the centralised one).
+        Contraction factor per message round of the distributed velocity iteration with positions
+        frozen (< 1: repeated exchanges converge to the centralised velocities).
     """
 
     def __init__(self, formation: Formation, omega: Any, *, gain: float = 1.0,
@@ -174,14 +185,25 @@ class FollowerLaw:
             mu_min, mu_max = float(mu[0]), float(mu[-1])
         else:
             mu_min = mu_max = 1.0
-        plain = max(abs(1 - mu_min), abs(1 - mu_max))
+        self.mu_min, self.mu_max = mu_min, mu_max
         if relaxation is None:
-            relaxation = 1.0 if plain < 1.0 else 2.0 / (mu_min + mu_max)
+            relaxation = min(1.0, 1.0 / mu_max)
         relaxation = float(relaxation)
         if not 0 < relaxation < 2:
             raise FormationError(f"relaxation: must lie in (0, 2), got {relaxation}")
         self.relaxation = relaxation
         self.jacobi_radius = max(abs(1 - relaxation * mu_min), abs(1 - relaxation * mu_max))
+
+    def max_stable_dt(self) -> float:
+        """Largest Euler step [s] for which the distributed form is stable.
+
+        From ``omega mu_max < 4 / (2 + k dt)``, capped at ``2 / k`` (the centralised law's own Euler
+        limit); 0 when no step is stable (``omega mu_max >= 2``).
+        """
+        a = self.relaxation * self.mu_max
+        if a >= 2.0:
+            return 0.0
+        return min(2.0, 4.0 / a - 2.0) / self.gain
 
     @classmethod
     def from_design(cls, design: Any, **kwargs: Any) -> FollowerLaw:

@@ -88,7 +88,7 @@ def test_distributed_fixed_point_is_the_centralised_solve(zhao):
     buf = law.new_buffer()
     fol = list(f.followers)
     errs = []
-    for _ in range(400):
+    for _ in range(1000):
         buf.broadcast(p, v, 0.0)
         v[fol] = law.distributed(p, buf, v[fol])
         errs.append(np.abs(v[fol] - ref).max())
@@ -146,7 +146,7 @@ def test_distributed_error_decays_with_static_leaders_and_lags_by_o_dt_with_movi
     e0 = np.linalg.norm(law.error(p0))
     # static leaders, a realistic control step of 50 ms: the error vanishes
     p, v, buf = p0.copy(), np.zeros((f.n, 2)), law.new_buffer()
-    for k in range(600):
+    for k in range(1200):
         buf.broadcast(p, v, k * 0.05)
         v[fol] = law.distributed(p, buf, v[fol])
         p[fol] += 0.05 * v[fol]
@@ -205,3 +205,34 @@ def test_law_is_vectorised_and_sparse_for_a_hundred_robots():
     v = np.ones((100, 2))
     buf.broadcast(p, v, 0.0)
     np.testing.assert_allclose(law.distributed(p, buf, v[list(f.followers)]), 1.0, atol=1e-8)
+
+
+def _static_run(law, f, dt, steps, seed=6):
+    rng = np.random.default_rng(seed)
+    p = f.r + rng.normal(scale=0.5, size=f.r.shape)
+    fol = list(f.followers)
+    e0 = np.linalg.norm(law.error(p))
+    v, buf = np.zeros((f.n, 2)), law.new_buffer()
+    for k in range(steps):
+        buf.broadcast(p, v, k * dt)
+        v[fol] = law.distributed(p, buf, v[fol])
+        p[fol] += dt * v[fol]
+    return np.linalg.norm(law.error(p)) / e0
+
+
+def test_distributed_stability_boundary_is_as_predicted(zhao):
+    """Per mode z^2 - (2 - a(1 + k dt)) z + (1 - a) = 0, a = omega mu: stable iff omega mu_max < 4/(2 + k dt)."""
+    f, d = zhao
+    plain = FollowerLaw.from_design(d, relaxation=1.0)  # the paper's law
+    dt_max = plain.max_stable_dt()
+    np.testing.assert_allclose(dt_max, 4.0 / plain.mu_max - 2.0)
+    assert 0.05 < dt_max < 0.1
+    assert _static_run(plain, f, 0.9 * dt_max, 3000) < 1e-3
+    assert _static_run(plain, f, 1.1 * dt_max, 3000) > 1e3
+    safe = FollowerLaw.from_design(d)  # default relaxation: omega mu_max = 1
+    np.testing.assert_allclose(safe.relaxation * safe.mu_max, 1.0)
+    assert safe.max_stable_dt() == pytest.approx(2.0)
+    for dt in (0.1, 0.5, 1.5):  # slow modes contract by about sqrt(1 - a) per step
+        assert _static_run(safe, f, dt, 2000) < 1e-6
+    # the mean of D^-1 Omega_ff's spectrum is 1, so mu_max >= 1 always
+    assert plain.mu_max >= 1.0
