@@ -167,8 +167,9 @@ def _segment(c0: np.ndarray, c1: np.ndarray, reach: float, step: float) -> np.nd
 
 
 def _corner(a: np.ndarray, p: np.ndarray, b: np.ndarray, reach: float, step: float) -> tuple[np.ndarray, np.ndarray]:
-    # the control polygon's travel bounds the curve's (convex hull); sample it densely enough
-    n = max(2, int(math.ceil(1.5 * (_travel(a, p, reach) + _travel(p, b, reach)) / step)))
+    # |B'(t)| = 3 |(1-t)^2 (p - a) + t^2 (b - p)| <= 3 max(|p - a|, |b - p|): n samples keep every
+    # step below `step` (the same bound holds for the robots' displacement)
+    n = max(2, int(math.ceil(3.0 * max(_travel(a, p, reach), _travel(p, b, reach)) / step)))
     t = np.arange(1, n + 1) / n
     pos, d1, d2 = corner_bezier(a, p, b, t)
     return pos, planar_curvature(d1, d2)
@@ -214,7 +215,9 @@ def smooth_path(waypoints: np.ndarray, checker: Any, reach: float = 0.0,
     poly = [c[:1]] + [_segment(c[i], c[i + 1], reach, st.step) for i in range(k - 1)]
     poly_samples = from_smooth_coords(np.concatenate(poly))
     length_before = float(np.sum(np.linalg.norm(np.diff(w[:, :2], axis=0), axis=1)))
-    corner_xy = k > 2 and np.any(np.abs(np.cross(np.diff(w[:-1, :2], axis=0), np.diff(w[1:, :2], axis=0))) > 1e-12)
+    seg = np.diff(w[:, :2], axis=0)
+    turn = seg[:-1, 0] * seg[1:, 1] - seg[:-1, 1] * seg[1:, 0]
+    corner_xy = bool(k > 2 and np.any(np.abs(turn) > 1e-12))
     kmax_before = math.inf if corner_xy else 0.0
     clr_before = _clearance(checker, poly_samples)
 
