@@ -9,6 +9,16 @@ numerically infeasible at n = 100), so one extra short edge per robot is what ma
 Targets on the 2-core machine: n = 7 (Zhao's example) <= 20 ms, n = 100 <= 2 s, n = 500 <= 60 s.
 The SDP reference (cvxpy + Clarabel/SCS) is run where it is affordable and its margin compared.
 
+Measured on this 2-core machine (shared with other jobs; 14 Dec 2026)::
+
+        n  edges   method   time [s]   target      margin  iters  checks
+        7     12      ipm     0.0058     0.02  3.6576e-01      6  all passed
+      100    390      ipm     0.1801      2.0  1.2968e-03     17  all passed
+      500   1990      ipm    20.3494     60.0  4.7477e-05     32  all passed
+
+    SDP reference (``--sdp``): n = 7 Clarabel 0.58 s / SCS 0.046 s (same margin); n = 50 Clarabel
+    1.1 s, SCS 2.5 s (1.5 % below); n = 100 Clarabel 47 s (rel. diff 8e-7), SCS 133 s (11 % below).
+
 Run::
 
     .venv/bin/python benchmarks/bench_stress.py            # n = 7, 100, 500

@@ -36,7 +36,9 @@ Two methods solve the same problem:
   two BLAS-3 products, no conic-solver overhead and no ``(n-3)^2 x d`` coefficient matrix. Both the
   primal (``X = I/(n-3)``) and dual (``lambda`` below ``lambda_min``) starts are strictly feasible,
   so ``lambda + tr(X S)`` bounds the optimum at every iterate, which also certifies infeasibility
-  early. 15-30 iterations from n = 7 to 500; checked against the SDP in the tests and the benchmark.
+  early. 6-32 iterations from n = 7 to 500; checked against the SDP in the tests and the benchmark.
+  Measured (``benchmarks/bench_stress.py``, 2 cores shared with other jobs): n = 7 in 6 ms, n = 100 in
+  0.18 s (Clarabel: 47 s, SCS: 133 s and 11 % below the optimum), n = 500 in 20 s.
 
 Because the stress space and ``span[r 1]`` are affine invariants, ``r`` is whitened (centred, unit
 covariance) before building the problem, which keeps both methods well conditioned for any shape.
