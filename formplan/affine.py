@@ -18,6 +18,7 @@ All functions broadcast over leading axes: ``A`` may be ``(2, 2)`` or ``(T, 2, 2
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from formplan.errors import FormationError
 
@@ -37,14 +38,15 @@ def _rot(theta: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
-def _finite(name: str, x: np.ndarray) -> np.ndarray:
+def _finite(name: str, x: ArrayLike) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(x)):
         raise FormationError(f"{name}: contains a non-finite number")
     return x
 
 
-def affine_matrix(heading, scale, scale_y=None, shear=0.0) -> np.ndarray:
+def affine_matrix(heading: ArrayLike, scale: ArrayLike, scale_y: ArrayLike | None = None,
+                  shear: ArrayLike = 0.0) -> np.ndarray:
     """``A = R(heading) [[scale, shear], [0, scale_y]]``.
 
     Parameters
@@ -72,8 +74,9 @@ def affine_matrix(heading, scale, scale_y=None, shear=0.0) -> np.ndarray:
     return _rot(heading) @ upper
 
 
-def affine_matrix_rate(heading, scale, scale_y=None, shear=0.0, *, heading_rate=0.0, scale_rate=0.0,
-                       scale_y_rate=None, shear_rate=0.0) -> np.ndarray:
+def affine_matrix_rate(heading: ArrayLike, scale: ArrayLike, scale_y: ArrayLike | None = None,
+                       shear: ArrayLike = 0.0, *, heading_rate: ArrayLike = 0.0, scale_rate: ArrayLike = 0.0,
+                       scale_y_rate: ArrayLike | None = None, shear_rate: ArrayLike = 0.0) -> np.ndarray:
     """Time derivative ``dA/dt`` of :func:`affine_matrix` for the given parameter rates.
 
     ``dA/dt = heading_rate J A + R(heading) [[scale_rate, shear_rate], [0, scale_y_rate]]`` with
@@ -96,7 +99,7 @@ def affine_matrix_rate(heading, scale, scale_y=None, shear=0.0, *, heading_rate=
     return np.asarray(th)[..., None, None] * (j @ a) + _rot(heading) @ upper_rate
 
 
-def decompose_affine(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def decompose_affine(a: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Invert :func:`affine_matrix`: ``(heading, scale, scale_y, shear)`` of ``A`` (``(..., 2, 2)``).
 
     Raises
@@ -116,7 +119,7 @@ def decompose_affine(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     return heading, sx, sy, shear
 
 
-def target_positions(a, b, r) -> np.ndarray:
+def target_positions(a: ArrayLike, b: ArrayLike, r: ArrayLike) -> np.ndarray:
     """Eq. (4): target positions ``p*_i = A r_i + b``.
 
     Parameters
@@ -136,12 +139,12 @@ def target_positions(a, b, r) -> np.ndarray:
     return np.einsum("...ij,nj->...ni", a, r) + b[..., None, :]
 
 
-def target_velocities(a_dot, b_dot, r) -> np.ndarray:
+def target_velocities(a_dot: ArrayLike, b_dot: ArrayLike, r: ArrayLike) -> np.ndarray:
     """Time derivative of eq. (4): ``dp*_i/dt = dA/dt r_i + db/dt``; shapes as :func:`target_positions`."""
     return target_positions(a_dot, b_dot, r)
 
 
-def fit_affine(p, r, *, rcond: float = 1e-10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit_affine(p: ArrayLike, r: ArrayLike, *, rcond: float = 1e-10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares inverse of eq. (4): the ``(A, b)`` that best maps ``r`` to ``p``.
 
     With the leaders' nominal positions as ``r`` and their actual positions as ``p`` this is the
@@ -193,7 +196,7 @@ def fit_affine(p, r, *, rcond: float = 1e-10) -> tuple[np.ndarray, np.ndarray, n
     return a, b, residual
 
 
-def pose_to_affine(pose) -> tuple[np.ndarray, np.ndarray]:
+def pose_to_affine(pose: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Planner pose ``[x, y, heading, scale]`` or ``[x, y, heading, scale, scale_y]`` -> ``(A, b)``.
 
     Matches the footprint checker: positions ``A r_centered + b`` with ``A = R(heading) diag(scale,
@@ -201,6 +204,7 @@ def pose_to_affine(pose) -> tuple[np.ndarray, np.ndarray]:
     """
     pose = _finite("pose", pose)
     if pose.shape[-1] not in (4, 5):
-        raise FormationError(f"pose: expected 4 or 5 components [x, y, heading, scale(, scale_y)], got {pose.shape[-1]}")
+        raise FormationError("pose: expected 4 or 5 components [x, y, heading, scale(, scale_y)], "
+                             f"got {pose.shape[-1]}")
     sy = pose[..., 4] if pose.shape[-1] == 5 else None
     return affine_matrix(pose[..., 2], pose[..., 3], sy), pose[..., :2].copy()

@@ -103,7 +103,7 @@ def inverse_kinematics(q: np.ndarray, v: np.ndarray, radius: float,
     return np.stack([along / radius, across / (radius * div)], axis=-1), singular
 
 
-def saturate(w: np.ndarray, max_rates) -> tuple[np.ndarray, np.ndarray]:
+def saturate(w: np.ndarray, max_rates: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Scale each robot's ``W`` down uniformly so that ``|beta_dot| <= max_rates[0]``, ``|phi_dot| <= max_rates[1]``.
 
     Uniform scaling keeps the direction of ``W`` and therefore (eq. (1) is linear in ``W`` at a fixed

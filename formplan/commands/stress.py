@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
             out["suggested_edges"] = []
         print(json.dumps(out))
         return 0
-    what = "checked" if args.verify else f"designed by {design.solver} in {design.solve_time * 1e3:.1f} ms ({design.iterations} iterations)"
+    what = ("checked" if args.verify else
+            f"designed by {design.solver} in {design.solve_time * 1e3:.1f} ms ({design.iterations} iterations)")
     print(f"formation  {f.n} robots, {len(f.edges)} edges, leaders {list(f.leaders)}")
     print(f"stress     {what}")
     print(f"margin     {design.margin:.6g}  (smallest non-zero eigenvalue, trace(Omega) = n - 3; 1 is ideal)")
