@@ -359,3 +359,22 @@ def test_repair_of_a_nearly_flexible_lateration_graph_reaches_the_requested_marg
     d = design_stress(Formation(f.r, np.vstack([f.edges, added]), f.leaders))
     assert_valid(d)
     assert d.margin >= 1e-4
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(min_value=5, max_value=25), seed=st.integers(min_value=0, max_value=10_000),
+       scale=st.floats(min_value=0.01, max_value=100.0), k=st.sampled_from([4, 5]))
+def test_uniform_random_shapes_at_any_scale(n, seed, scale, k):
+    from hypothesis import assume
+
+    r = np.random.default_rng(seed).uniform(-10, 10, (n, 2)) * scale
+    try:
+        f = Formation(r, lateration_edges(r, k), (0, 1, 2))
+    except FormationError:
+        assume(False)
+    try:
+        d = design_stress(f)
+    except StressInfeasibleError:
+        return
+    assert_valid(d)
+    assert verify(f, d.omega).passed
