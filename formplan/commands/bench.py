@@ -123,8 +123,10 @@ def run(args: argparse.Namespace) -> int:
         raise BenchmarkInputError(f"{out} already has {', '.join(p.name for p in existing)}; "
                                   "use --force to overwrite or another --out")
     from ompl_planners.benchmark import BenchmarkError, BenchmarkRequest, run_benchmark
+    from ompl_planners.benchmark import describe_planners as check_planners
 
     try:
+        check_planners(factory, configs)  # bad names or parameters fail before anything is written
         request = BenchmarkRequest(time_limit=float(time_limit), memory_limit=float(args.memory), runs=args.runs,
                                    seed=args.seed, first_solution=not args.no_first_solution,
                                    experiment=sc.name)
