@@ -35,7 +35,8 @@ with exposures ``t_j`` at positions ``p_j`` is ``L = sum_j c_j log(lambda_j t_j)
 1. *Data.* Each robot's counts are binned over ``bin_time`` (0.5 s): summed counts, summed
    exposure, mean position. At 1 m/s a bin spans 0.5 m, small against the distances that carry
    information.
-2. *Grid search* (every ``grid_interval`` s, or when the local optimum lost): for a fixed position
+2. *Grid search* (every ``grid_interval`` s until the estimate's position std is below a grid
+   cell, and at the final update): for a fixed position
    the log-likelihood is concave in ``S``, so it is profiled out with a vectorised Newton solve at
    every cell of a ``grid_step`` grid over the map (coarser data blocks of ``grid_bin_time``).
 3. *Local refinement* (every ``update_interval`` s): Fisher scoring (Newton's method with the
@@ -352,6 +353,8 @@ class EstimatorSettings:
         Coarser binning [s] used by the grid search only.
     min_strength:
         Lower bound on ``S`` [Bq] (the log-parameterisation needs one).
+    grid_max_data, grid_max_cells:
+        Caps on the grid search's cost (``cells x data``): longer time blocks, coarser cells beyond them.
     """
 
     bounds: np.ndarray
@@ -361,6 +364,8 @@ class EstimatorSettings:
     grid_step: float = 2.5
     grid_bin_time: float = 4.0
     min_strength: float = 1.0
+    grid_max_data: int = 300
+    grid_max_cells: int = 2500
 
     def __post_init__(self) -> None:
         b = np.asarray(self.bounds, float)
@@ -448,8 +453,10 @@ class SourceEstimator:
         self._last_grid = -np.inf
         self.estimate: SourceEstimate | None = None
         b = settings.bounds
-        gx = np.arange(b[0, 0], b[0, 1] + 1e-9, settings.grid_step)
-        gy = np.arange(b[1, 0], b[1, 1] + 1e-9, settings.grid_step)
+        area = float((b[0, 1] - b[0, 0]) * (b[1, 1] - b[1, 0]))
+        step = max(settings.grid_step, math.sqrt(area / settings.grid_max_cells))
+        gx = np.arange(b[0, 0], b[0, 1] + 1e-9, step)
+        gy = np.arange(b[1, 0], b[1, 1] + 1e-9, step)
         self.grid = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
 
     # ------------------------------------------------------------------ data
@@ -537,12 +544,12 @@ class SourceEstimator:
     def _grid_search(self, p, c, t) -> tuple[np.ndarray, float]:
         """Profile likelihood over the grid: best cell and its strength (vectorised Newton in S)."""
         f = self.field
-        d = np.linalg.norm(self.grid[:, None, :] - p[None, :, :], axis=-1)       # (G, m)
+        d = np.sqrt(((self.grid[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1))  # (G, m)
         a = t * f.geometry(d)                                                   # expected counts per Bq
         bt = t * f.background
         sa = a.sum(axis=1)
         s = np.maximum((c.sum() - bt.sum()) / np.maximum(sa, 1e-300), self.settings.min_strength)
-        for _ in range(8):
+        for _ in range(5):
             lam = s[:, None] * a + bt
             g1 = (c * a / lam).sum(axis=1) - sa
             g2 = -(c * a * a / (lam * lam)).sum(axis=1)
@@ -632,7 +639,7 @@ class SourceEstimator:
         if self.estimate is not None:
             starts.append(np.r_[self.estimate.position, math.log(self.estimate.strength)])
         if grid or not starts:
-            factor = max(1, int(round(st.grid_bin_time / st.bin_time)))
+            factor = max(1, int(round(st.grid_bin_time / st.bin_time)), int(math.ceil(len(c) / st.grid_max_data)))
             g_pos, g_s = self._grid_search(*self._binned(p, c, t, factor))
             starts.append(np.r_[g_pos, math.log(g_s)])
             self._last_grid = t_now
@@ -662,5 +669,8 @@ class SourceEstimator:
             return self.estimate
         if force:
             self._flush()
-        grid = force or self._t - self._last_grid >= self.settings.grid_interval - 1e-9
+        # the periodic grid guards against a wrong basin; once the estimate is pinned down (position
+        # std below a grid cell) the local refinement alone follows it
+        pinned = self.estimate is not None and self.estimate.position_std < self.settings.grid_step
+        grid = force or (not pinned and self._t - self._last_grid >= self.settings.grid_interval - 1e-9)
         return self.solve(self._t, grid=grid) or self.estimate

@@ -241,11 +241,12 @@ class FormationReference:
 
     def targets(self, t, indices=None) -> np.ndarray:
         """``(..., m, 2)`` targets ``p*(t)`` [m] (eq. 4)."""
-        return self.timed.targets(self._tau(t), indices, shape=self.shape if indices is None else self.shape[indices])
+        r = self.shape if indices is None else self.shape[np.asarray(indices)]
+        return self.timed.targets(self._tau(t), shape=r)
 
     def velocities(self, t, indices=None) -> np.ndarray:
         """``(..., m, 2)`` target velocities ``A_dot r + b_dot`` [m/s]."""
-        r = self.shape if indices is None else self.shape[indices]
+        r = self.shape if indices is None else self.shape[np.asarray(indices)]
         return self.timed.target_velocities(self._tau(t), shape=r)
 
     def centre(self, t) -> np.ndarray:
@@ -665,13 +666,16 @@ class Simulator:
         self.p0 = p0
         self.path = np.zeros((0, 4)) if path is None else np.asarray(path, float)
         self.leaders = (MPCLeaders if settings.speed_limits else ProportionalLeaders)(reference, formation, settings)
-        self.followers = FollowerLaw(formation, omega, gain=settings.gain)
+        self.followers = FollowerLaw(formation, omega, gain=settings.gain,
+                                     relaxation=_sweep_relaxation(formation, omega))
         self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
         self.detectors = Detectors(field, detector, seed=settings.seed)
         if estimator_settings is False or not field.sources:
             self.estimator = None
         else:
-            est = estimator_settings or EstimatorSettings(world.bounds, update_interval=settings.estimate_interval)
+            # bins grow with the team so the likelihood's data size stays ~ that of 20 robots
+            est = estimator_settings or EstimatorSettings(world.bounds, update_interval=settings.estimate_interval,
+                                                          bin_time=0.5 * max(1.0, formation.n / 20.0))
             self.estimator = SourceEstimator(field, est, formation.n)
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimulationResult:
@@ -728,6 +732,22 @@ class Simulator:
         return self.estimator.update()
 
 
+def _sweep_relaxation(formation: Formation, omega: np.ndarray) -> float:
+    """Relaxation of the followers' velocity sweeps: ``2 / (mu_min + mu_max)`` of ``D^-1/2 Omega_ff D^-1/2``.
+
+    With several message exchanges per step the positions are frozen during the exchanges, so the
+    velocities follow a plain (relaxed) Jacobi iteration whose fastest contraction,
+    ``(mu_max - mu_min) / (mu_max + mu_min)``, is at this relaxation (1 for paper-plant's design).
+    """
+    f = np.array(formation.followers)
+    if len(f) == 0:
+        return 1.0
+    off = np.asarray(omega, float)[np.ix_(f, f)]
+    dh = 1.0 / np.sqrt(np.diag(off))
+    mu = np.linalg.eigvalsh(off * dh[:, None] * dh[None, :])
+    return float(min(1.9, 2.0 / (mu[0] + mu[-1])))
+
+
 class _Recorder:
     """Preallocated arrays the loop writes one row of per step."""
 
@@ -773,12 +793,7 @@ class _Recorder:
         wall_d = np.minimum.reduce([self.pos[..., 0] - b[0, 0], b[0, 1] - self.pos[..., 0],
                                     self.pos[..., 1] - b[1, 0], b[1, 1] - self.pos[..., 1]])
         clearance = np.minimum(sd, wall_d).min(axis=1) - sim.radius
-        iu = np.triu_indices(n, 1)
-        rr = np.empty(T)
-        for k0 in range(0, T, 512):                                                 # chunked (T, n, n) memory
-            blk = self.pos[k0:k0 + 512]
-            d = np.linalg.norm(blk[:, :, None, :] - blk[:, None, :, :], axis=-1)
-            rr[k0:k0 + 512] = d[:, iu[0], iu[1]].min(axis=1)
+        rr = np.array([pdist(p).min() for p in self.pos])                          # O(n^2) per step, in C
         speed_limit = sim.reference.speed_limit(self.t)
         truth = sim.field.positions
         if self.est:
