@@ -82,8 +82,12 @@ class SpaceMetric:
     Parameters
     ----------
     space:
-        A set-up OMPL state space: ``RealVectorStateSpace``, ``SO2StateSpace``, ``SE2StateSpace`` or
-        a ``CompoundStateSpace`` of those (weights honoured).
+        An OMPL state space that has been set up (``space.setup()``, or through ``si.setup()`` /
+        ``SimpleSetup``): ``RealVectorStateSpace``, ``SO2StateSpace``, ``SE2StateSpace`` or a
+        ``CompoundStateSpace`` of those (weights honoured). OMPL computes the value locations
+        ``copyFromReals`` uses in ``setup``; on a space never set up it segfaults. This class does not
+        call ``setup`` itself: each call re-registers the space's default projection, and OMPL's
+        parameter set keeps pointing at the old one (``ompl.tools.Benchmark`` then crashes reading it).
 
     Attributes
     ----------
@@ -99,7 +103,6 @@ class SpaceMetric:
         self.space = space
         blocks: list[Block] = []
         self.dim = _flatten(space, 0, 1.0, blocks)
-        space.setup()  # OMPL computes the value locations copyFromReals needs here (idempotent)
         if self.dim != int(space.getDimension()):
             raise TypeError(f"space: flattened dimension {self.dim} != getDimension() {space.getDimension()}")
         self.blocks = tuple(blocks)

@@ -92,6 +92,7 @@ def test_se2_and_plain_spaces_are_understood():
     bnd.setLow(-1)
     bnd.setHigh(1)
     se2.setBounds(bnd)
+    se2.setup()
     m = SpaceMetric(se2)
     assert m.dim == 3 and [b.circular for b in m.blocks] == [False, True]
     rng = np.random.default_rng(0)
