@@ -54,7 +54,7 @@ from __future__ import annotations
 import ctypes
 import json
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,8 +74,10 @@ __all__ = [
     "StressInfeasibleError",
     "StressSolverError",
     "VerifyReport",
+    "blas_threads",
     "design_stress",
     "equilibrium_basis",
+    "from_omega",
     "lateration_edges",
     "load_design",
     "save_design",
@@ -638,7 +640,7 @@ class _Solution:
 
 
 def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
-              max_iter: int = 80) -> _Solution:
+              max_iter: int = 80, progress: Callable[[int, float, float], None] | None = None) -> _Solution:
     """Primal-dual interior point (HKM direction, Mehrotra predictor-corrector) for the design SDP.
 
     Dual form: maximise ``lambda`` s.t. ``S = Q^T Omega(w0 + Z' y) Q - lambda I >= 0``, where
@@ -738,6 +740,8 @@ def _solve_pd(pb: _Problem, *, rel_gap: float = 1e-6, abs_gap: float = 1e-11,
         if lam + gap <= MARGIN_TOL and feas <= 1e-8:
             status, infeasible = "infeasible", True
             break
+        if progress is not None:
+            progress(it, lam, gap)
         mu_c = gap / nk
         gx, gs = lift(x), lift(s_inv)
         hmat = gather(gx)
@@ -826,7 +830,8 @@ _METHODS = ("auto", "ipm", "sdp")
 
 def design_stress(formation: Formation, *, method: str = "auto", solver: str | None = None,
                   tol: float = DEFAULT_TOL, suggest: bool = False,
-                  threads: int | None = 1) -> StressDesign:
+                  threads: int | None = 1,
+                  progress: Callable[[int, float, float], None] | None = None) -> StressDesign:
     """Design the stress matrix of eq. (3) with the largest normalised margin.
 
     Parameters
@@ -846,6 +851,9 @@ def design_stress(formation: Formation, *, method: str = "auto", solver: str | N
         On infeasibility, run :func:`suggest_edges` and attach its edges to the error.
     threads:
         BLAS threads during the solve (see :func:`blas_threads`); ``None`` leaves the setting alone.
+    progress:
+        Called as ``progress(iteration, margin_lower_bound, duality_gap)`` each ipm iteration (a
+        progress bar for large formations).
 
     Returns
     -------
@@ -866,10 +874,11 @@ def design_stress(formation: Formation, *, method: str = "auto", solver: str | N
         raise FormationError(f"method: expected one of {_METHODS}, got {method!r}")
     _check_graph(formation)
     with blas_threads(threads):
-        return _design(formation, method, solver, tol, suggest)
+        return _design(formation, method, solver, tol, suggest, progress)
 
 
-def _design(formation: Formation, method: str, solver: str | None, tol: float, suggest: bool) -> StressDesign:
+def _design(formation: Formation, method: str, solver: str | None, tol: float, suggest: bool,
+            progress: Callable[[int, float, float], None] | None = None) -> StressDesign:
     t0 = time.perf_counter()
     pb = _Problem.build(formation)
     d = pb.z.shape[1]
@@ -882,7 +891,7 @@ def _design(formation: Formation, method: str, solver: str | None, tol: float, s
     attempts: list[str] = []
     sol: _Solution | None = None
     if method in ("auto", "ipm"):
-        sol = _solve_pd(pb)
+        sol = _solve_pd(pb, progress=progress)
         if sol.status not in ("optimal", "infeasible"):
             attempts.append(f"ipm: {sol.status} after {sol.iterations} iterations")
             if method == "auto" and formation.n > SDP_FALLBACK_MAX_N:

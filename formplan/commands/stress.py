@@ -76,9 +76,17 @@ def run(args: argparse.Namespace) -> int:
         if args.verify:
             design = from_omega(f, _read_matrix(args.verify, f))
         else:
-            if f.n > 200 and not args.json:
-                print(f"designing the stress of {f.n} robots, {len(f.edges)} edges ...", file=sys.stderr)
-            design = design_stress(f, method=args.method, solver=args.solver)
+            from tqdm import tqdm
+
+            # a progress bar where the design takes more than a moment (about 1 s at n = 200)
+            with tqdm(desc=f"stress design, {f.n} robots", unit="it", file=sys.stderr, leave=False,
+                      disable=f.n < 200 or args.method == "sdp",
+                      bar_format="{desc}: {n} iterations{postfix} [{elapsed}]") as bar:
+                def progress(it: int, lam: float, gap: float) -> None:
+                    bar.set_postfix_str(f"margin >= {lam:.3e}, gap {gap:.1e}", refresh=False)
+                    bar.update(1)
+
+                design = design_stress(f, method=args.method, solver=args.solver, progress=progress)
     except StressInfeasibleError as exc:
         if args.suggest_edges and not args.verify:
             try:
