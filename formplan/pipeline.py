@@ -57,12 +57,14 @@ class MissionResult:
     baseline: SimulationResult | None = None
     failure: str | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    smooth_result: Any = None
 
 
 def smooth_path(scenario, path: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
     """Bézier-smooth a waypoint path with :func:`formplan.smoothing.smooth_path` (issue 4).
 
-    Returns the samples and ``{"method", "length_m", "min_clearance_m", "valid", ...}``. When the
+    Returns the samples and ``{"method", "length_m", "min_clearance_m", "valid", "result", ...}``
+    (``result`` the :class:`~formplan.smoothing.SmoothResult`). When the
     smoother reports an invalid result, the verified polyline is used instead (``method: "none"``);
     the timing then slows every robot at the corners to its lateral-acceleration limit.
     """
@@ -70,7 +72,7 @@ def smooth_path(scenario, path: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]
 
     reach = float(np.max(np.linalg.norm(scenario.formation.r_centered, axis=1)))
     res = bezier(np.asarray(path, float), scenario.checker, reach=reach)
-    info = {"length_m": float(res.length_after), "min_clearance_m": float(res.min_clearance_after),
+    info = {"result": res, "length_m": float(res.length_after), "min_clearance_m": float(res.min_clearance_after),
             "max_curvature_1pm": float(res.max_curvature_after), "valid": bool(res.valid),
             "fallbacks": int(res.fallbacks)}
     if not res.valid:
@@ -133,6 +135,7 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
     say("smooth", 0.0)
     t0 = time.perf_counter()
     out.smoothed, out.smoothing = smooth_path(scenario, waypoints)
+    out.smooth_result = out.smoothing.pop("result", None)
     out.timings["smooth"] = time.perf_counter() - t0
 
     say("stress", 0.0)

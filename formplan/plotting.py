@@ -49,14 +49,15 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_path(mission, path: Path) -> Path:
-    """Fig. 6: map, the planner's tree, the raw and the smoothed path, footprints at intervals."""
-    try:  # issue 4's own figure when it exists
-        from formplan.commands.plan import plot_plan  # type: ignore
+    """Fig. 6: map, the planner's tree, the raw and the smoothed path, footprints at intervals.
 
-        plot_plan(mission.scenario, mission.plan, mission.smoothed, path)
-        return path
-    except Exception:  # noqa: BLE001 -- fall back to ours
-        pass
+    With a planner result this is :func:`formplan.plotting_plan.plot_plan` (issue 4's figure); for a
+    given path (no planner run) our own drawing of the same elements.
+    """
+    if mission.plan is not None:  # issue 4's Fig. 6 (tree, raw and smoothed path, footprints)
+        from formplan.plotting_plan import plot_plan
+
+        return Path(plot_plan(mission.scenario, mission.plan, mission.smooth_result, path))
     sc = mission.scenario
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     draw_world(ax, sc.world)
@@ -86,9 +87,10 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
     im = ax.pcolormesh(xs, ys, dose, norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno",
                        shading="auto", alpha=0.55, zorder=0)
     fig.colorbar(im, ax=ax, label="expected dose rate [µSv/h]", shrink=0.8)
-    draw_world(sim.world, sim.world) if False else draw_world(ax, sim.world)
+    draw_world(ax, sim.world)
     c = sim.positions.mean(axis=1)
-    ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, label="path", zorder=3) if len(sim.path) else None
+    if len(sim.path):
+        ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, label="path", zorder=3)
     ax.plot(c[:, 0], c[:, 1], "-", color="w", lw=1.0, label="formation centroid", zorder=3)
     idx = np.linspace(0, len(sim.t) - 1, snapshots).astype(int)
     lead = np.array(sim.formation.leaders)
