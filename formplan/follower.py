@@ -28,6 +28,8 @@ formations have ``mu_max`` well above 2. The default relaxation ``omega = min(1,
 centralised one. Modes with small ``a`` decay only at about ``a / (2 dt)`` per second: for large
 formations (``mu_min / mu_max`` ~ 1e-5 at n = 100) the distributed law is slow in its softest modes
 -- a property of eq. (5) with one message exchange per step, not of the implementation.
+With ``r`` exchanges per control step the condition becomes ``1 - (1 - omega mu)^r < 4 / (2 + k dt)``
+(always true for even ``r``); :meth:`FollowerLaw.max_stable_dt` evaluates it.
 
 Everything is vectorised over robots with sparse matrices over the directed links.
 """
@@ -194,16 +196,23 @@ class FollowerLaw:
         self.relaxation = relaxation
         self.jacobi_radius = max(abs(1 - relaxation * mu_min), abs(1 - relaxation * mu_max))
 
-    def max_stable_dt(self) -> float:
+    def max_stable_dt(self, rounds: int = 1) -> float:
         """Largest Euler step [s] for which the distributed form is stable.
 
-        From ``omega mu_max < 4 / (2 + k dt)``, capped at ``2 / k`` (the centralised law's own Euler
-        limit); 0 when no step is stable (``omega mu_max >= 2``).
+        With ``rounds`` message exchanges per control step (positions frozen in between) every mode's
+        velocity moves by ``b = 1 - (1 - omega mu)^rounds`` of the way to the centralised value, and the
+        loop is stable iff ``0 < b < 4 / (2 + k dt)`` for every ``mu``. For even ``rounds`` (or
+        ``omega mu_max <= 1``) that holds for every ``k dt < 2``; for odd ``rounds`` it is bounded by the
+        stiffest mode ``mu_max``. Capped at ``2 / k`` (the centralised law's own Euler limit); 0 when no
+        step is stable.
         """
+        if rounds < 1:
+            raise ValueError(f"rounds: must be >= 1, got {rounds}")
         a = self.relaxation * self.mu_max
         if a >= 2.0:
             return 0.0
-        return min(2.0, 4.0 / a - 2.0) / self.gain
+        b = 1.0 - (1.0 - a) ** rounds
+        return min(2.0, 4.0 / b - 2.0) / self.gain if b > 1.0 else 2.0 / self.gain
 
     @classmethod
     def from_design(cls, design: Any, **kwargs: Any) -> FollowerLaw:

@@ -236,3 +236,28 @@ def test_distributed_stability_boundary_is_as_predicted(zhao):
         assert _static_run(safe, f, dt, 2000) < 1e-6
     # the mean of D^-1 Omega_ff's spectrum is 1, so mu_max >= 1 always
     assert plain.mu_max >= 1.0
+
+
+def test_stability_with_several_message_rounds_per_step(zhao):
+    f, d = zhao
+    plain = FollowerLaw.from_design(d, relaxation=1.0)
+    assert plain.max_stable_dt(rounds=2) == pytest.approx(2.0)  # even rounds: stable for every k dt < 2
+    dt3 = plain.max_stable_dt(rounds=3)
+    np.testing.assert_allclose(dt3, 4.0 / (1.0 - (1.0 - plain.mu_max) ** 3) - 2.0)
+
+    def run(dt, rounds, steps=3000):
+        rng = np.random.default_rng(7)
+        p = f.r + rng.normal(scale=0.5, size=f.r.shape)
+        fol = list(f.followers)
+        e0 = np.linalg.norm(plain.error(p))
+        v, buf = np.zeros((f.n, 2)), plain.new_buffer()
+        for k in range(steps):
+            for _ in range(rounds):
+                buf.broadcast(p, v, k * dt)
+                v[fol] = plain.distributed(p, buf, v[fol])
+            p[fol] += dt * v[fol]
+        return np.linalg.norm(plain.error(p)) / e0
+
+    assert run(0.9 * dt3, 3) < 1e-6
+    assert run(1.1 * dt3, 3) > 1e3
+    assert run(0.5, 2) < 1e-6
