@@ -441,7 +441,7 @@ class StressDesign:
             "weights": [{"edge": [int(i), int(j)], "weight": float(w)}
                         for (i, j), w in zip(self.edges, self.weights)],
             "margin": self.margin,
-            "follower_margin": self.follower_margin,
+            "follower_margin": self.follower_margin if np.isfinite(self.follower_margin) else None,
             "normalisation": "trace(Omega) = n - 3",
             "checks": self.checks.as_dict(),
             "method": self.method,
