@@ -378,3 +378,14 @@ def test_uniform_random_shapes_at_any_scale(n, seed, scale, k):
         return
     assert_valid(d)
     assert verify(f, d.omega).passed
+
+
+def test_cli_min_margin_asks_for_more_edges(tmp_path, capsys):
+    from formplan.cli import main
+
+    src = tmp_path / "zhao.yaml"
+    _write_formation(src, zhao_seven_agent())
+    assert main(["stress", str(src), "--min-margin", "0.5", "--suggest-edges"]) == 2
+    err = capsys.readouterr().err
+    assert "below --min-margin 0.5" in err and "adding edges" in err
+    assert main(["stress", str(src), "--min-margin", "0.3"]) == 0

@@ -27,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object (omega, weights, margin, checks, ...)")
     p.add_argument("--suggest-edges", action="store_true",
                    help="when infeasible, propose short 2-hop edges (fewest first) that make it feasible")
+    p.add_argument("--min-margin", type=float, default=0.0, metavar="M",
+                   help="treat a design whose normalised margin is below M as insufficient (exit 2; with "
+                        "--suggest-edges, propose edges that reach M)")
     p.add_argument("--save", metavar="FILE", help="save the design to FILE (.npz or .json) for the simulation")
     p.add_argument("--verify", metavar="OMEGA_FILE",
                    help="check a given matrix instead of designing one: a saved design (.npz/.json), a .npy, "
@@ -87,10 +90,13 @@ def run(args: argparse.Namespace) -> int:
                     bar.update(1)
 
                 design = design_stress(f, method=args.method, solver=args.solver, progress=progress)
+        if design.margin < args.min_margin:
+            raise StressInfeasibleError([f"the best margin {design.margin:.3e} is below --min-margin "
+                                         f"{args.min_margin:g}"], design.margin)
     except StressInfeasibleError as exc:
         if args.suggest_edges and not args.verify:
             try:
-                exc = StressInfeasibleError(exc.reasons, exc.margin, suggest_edges(f))
+                exc = StressInfeasibleError(exc.reasons, exc.margin, suggest_edges(f, min_margin=args.min_margin))
             except StressInfeasibleError as none_found:
                 exc = StressInfeasibleError(exc.reasons + none_found.reasons, exc.margin, None)
         if args.json:
