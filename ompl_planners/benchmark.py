@@ -298,6 +298,8 @@ class RunRecord:
         What went wrong when a solve crashed (one line), else ``None``.
     host:
         Host name of the machine that ran it.
+    worker:
+        ``host:pid`` of the process that ran it (empty for a run whose process died).
     """
 
     config_index: int
@@ -306,6 +308,7 @@ class RunRecord:
     values: dict[str, Any]
     error: str | None = None
     host: str = ""
+    worker: str = ""
 
     @property
     def status(self) -> str:
@@ -835,7 +838,9 @@ def _run_task(task: RunTask) -> RunRecord:
         values["solved"] = values.get("solved") or False
     if first_crashed:  # a crash in either solve makes the run a crashed run
         values["status"] = _STATUS_TYPES.index("CRASH")
-    return RunRecord(task.config_index, task.run, task.seed, values, "; ".join(errors) or None, socket.gethostname())
+    host = socket.gethostname()
+    return RunRecord(task.config_index, task.run, task.seed, values, "; ".join(errors) or None, host,
+                     f"{host}:{os.getpid()}")
 
 
 def crash_record(task: RunTask, why: str) -> RunRecord:
