@@ -77,6 +77,10 @@ def test_zhao_stress_is_unique_up_to_scale_and_matches_the_sdp():
     a, b = design_stress(f, method="ipm"), design_stress(f, method="sdp", solver="CLARABEL")
     np.testing.assert_allclose(a.omega, b.omega, atol=1e-7)
     np.testing.assert_allclose(a.margin, b.margin, rtol=1e-5)
+    # exact reference: the self-stress is proportional to these integers (check node 0 by hand:
+    # 4(-2,2) + 4(-2,-2) - 2(-4,2) - 2(-4,-2) = 0), scaled to trace(Omega) = 2 sum(w) = n - 3 = 4
+    ref = np.array([4, 4, -2, -2, 8, 8, -2, 1, 4, -2, 4, 2], dtype=float)
+    np.testing.assert_allclose(a.weights, ref * 4 / (2 * ref.sum()), atol=1e-9)
     # the leaders determine the followers: p_f = -Omega_ff^-1 Omega_fl p_l reproduces r
     pf = -np.linalg.solve(a.omega_ff, a.omega_fl @ f.r[list(f.leaders)])
     np.testing.assert_allclose(pf, f.r[list(f.followers)], atol=1e-10)
