@@ -39,14 +39,14 @@ def cli_wall(extra: list[str], planner: str | None) -> tuple[float, int, dict]:
         return wall, proc.returncode, doc
 
 
-def comparison(planner: str | None) -> dict:
+def comparison(planner: str | None, path: str | None = None) -> dict:
     from formplan.pipeline import run_mission
     from formplan.report import comparison as cmp_
     from formplan.scenario import load_scenario
 
     sc = load_scenario("paper-plant")
     kw = {"planner": planner} if planner else {}
-    m = run_mission(sc, compare_speed_limits=True, plan_kwargs=kw)
+    m = run_mission(sc, compare_speed_limits=True, plan_kwargs=kw, path=None if path is None else np.load(path))
     if m.simulation is None:
         return {"failure": m.failure}
     out = cmp_(m.simulation, m.baseline)
@@ -100,6 +100,7 @@ def main() -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--planner", default=None)
     ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) for the comparison instead of planning")
     args = ap.parse_args()
     report = {}
     if not args.skip_cli:
@@ -111,7 +112,7 @@ def main() -> int:
         wall_a, code_a, _ = cli_wall([], args.planner)
         report["cli_with_animation"] = {"wall_s": wall_a, "exit": code_a, "animation_adds_s": wall_a - wall}
         print(f"formplan run paper-plant: {wall_a:.1f} s wall (animation adds {wall_a - wall:.1f} s), exit {code_a}")
-    c = comparison(args.planner)
+    c = comparison(args.planner, args.path)
     report["speed_limit_comparison"] = c
     if "failure" in c:
         print(f"speed-limit comparison: {c['failure']}")

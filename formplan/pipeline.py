@@ -97,7 +97,8 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
     compare_speed_limits:
         Also simulate the paper's baseline (no turn/scale limits, proportional leaders).
     progress:
-        ``progress(stage, value)``: stage name and, while simulating, the simulated time [s].
+        ``progress(stage, value, total)``: stage name and, while simulating, the simulated time and
+        the run's end [s].
     settings:
         Simulation settings (default: from the scenario).
     plan_kwargs:
@@ -112,7 +113,7 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
     t_total = time.perf_counter()
     seed = scenario.planner.seed if seed is None else int(seed)
     out = MissionResult(scenario, seed)
-    say = progress or (lambda stage, value=0.0: None)
+    say = progress or (lambda stage, value=0.0, total=None: None)
     field_, detector = field_from_scenario(scenario)                     # sources validated before any work
 
     say("plan", 0.0)
@@ -152,7 +153,8 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
         sim = Simulator(scenario.formation, out.stress.omega, ref, scenario.world, field_, s,
                         scenario.initial_positions, goal, scenario.mission.goal_tolerance, detector,
                         path=out.smoothed)
-        return sim.run(lambda t: say(label, t))
+        end = min(ref.end_time + s.tail_time, s.duration_max)
+        return sim.run(lambda t: say(label, t, end))
 
     out.simulation = simulate(st, "simulate")
     if compare_speed_limits:

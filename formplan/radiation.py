@@ -35,8 +35,7 @@ with exposures ``t_j`` at positions ``p_j`` is ``L = sum_j c_j log(lambda_j t_j)
 1. *Data.* Each robot's counts are binned over ``bin_time`` (0.5 s): summed counts, summed
    exposure, mean position. At 1 m/s a bin spans 0.5 m, small against the distances that carry
    information.
-2. *Grid search* (every ``grid_interval`` s until the estimate's position std is below a grid
-   cell, and at the final update): for a fixed position
+2. *Grid search* (every ``grid_interval`` s and at the final update): for a fixed position
    the log-likelihood is concave in ``S``, so it is profiled out with a vectorised Newton solve at
    every cell of a ``grid_step`` grid over the map (coarser data blocks of ``grid_bin_time``).
 3. *Local refinement* (every ``update_interval`` s): Fisher scoring (Newton's method with the
@@ -360,12 +359,12 @@ class EstimatorSettings:
     bounds: np.ndarray
     bin_time: float = 0.5
     update_interval: float = 1.0
-    grid_interval: float = 20.0
+    grid_interval: float = 10.0
     grid_step: float = 2.5
     grid_bin_time: float = 4.0
     min_strength: float = 1.0
-    grid_max_data: int = 300
-    grid_max_cells: int = 2500
+    grid_max_data: int = 150
+    grid_max_cells: int = 1200
 
     def __post_init__(self) -> None:
         b = np.asarray(self.bounds, float)
@@ -394,6 +393,9 @@ class SourceEstimate:
         Poisson log-likelihood at the estimate (without the ``log c!`` constant).
     counts:
         Total counts used.
+    significance:
+        Likelihood-ratio statistic ``2 (L - L_background-only)`` (~ chi² with 3 degrees of freedom
+        when there is no source; 25 is about 5 sigma).
     """
 
     t: float
@@ -402,6 +404,7 @@ class SourceEstimate:
     covariance: np.ndarray
     log_likelihood: float
     counts: float
+    significance: float = float("inf")
 
     @property
     def position_std(self) -> float:
@@ -656,7 +659,10 @@ class SourceEstimator:
                 raise np.linalg.LinAlgError
         except np.linalg.LinAlgError:
             cov = np.full((3, 3), np.nan)
-        self.estimate = SourceEstimate(float(t_now), pos, s, cov, -float(best_f), float(c.sum()))
+        bt = t * self.field.background
+        ll0 = float(np.sum(c * np.log(np.maximum(bt, 1e-300)) - bt)) if self.field.background > 0 else -np.inf
+        self.estimate = SourceEstimate(float(t_now), pos, s, cov, -float(best_f), float(c.sum()),
+                                       2.0 * (-float(best_f) - ll0))
         self._last_update = t_now
         return self.estimate
 
@@ -669,8 +675,8 @@ class SourceEstimator:
             return self.estimate
         if force:
             self._flush()
-        # the periodic grid guards against a wrong basin; once the estimate is pinned down (position
-        # std below a grid cell) the local refinement alone follows it
-        pinned = self.estimate is not None and self.estimate.position_std < self.settings.grid_step
-        grid = force or (not pinned and self._t - self._last_grid >= self.settings.grid_interval - 1e-9)
+        # the periodic grid guards against a wrong basin: an early fit to background fluctuations
+        # near the start can look well determined (small std, significant) long after the true
+        # source's basin has become far more likely (measured on the mini scenario), so it never stops
+        grid = force or self._t - self._last_grid >= self.settings.grid_interval - 1e-9
         return self.solve(self._t, grid=grid) or self.estimate

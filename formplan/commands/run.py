@@ -65,9 +65,8 @@ class _Progress:
         self.bar = None
         self.enabled = enabled
         self.stage = None
-        self.total = None
 
-    def __call__(self, stage: str, value: float = 0.0) -> None:
+    def __call__(self, stage: str, value: float = 0.0, total: float | None = None) -> None:
         if not self.enabled:
             return
         from tqdm import tqdm
@@ -76,11 +75,11 @@ class _Progress:
             if self.bar is not None:
                 self.bar.close()
             self.stage = stage
-            self.bar = tqdm(total=self.total if stage in ("simulate", "baseline") else None, desc=stage,
+            self.bar = tqdm(total=round(total) if total else None, desc=stage,
                             unit="s sim" if stage in ("simulate", "baseline") else "it", file=sys.stderr,
                             leave=False, dynamic_ncols=True)
         if self.bar is not None and stage in ("simulate", "baseline"):
-            self.bar.update(max(0.0, value - self.bar.n))
+            self.bar.update(max(0, round(value) - self.bar.n))
 
     def close(self) -> None:
         if self.bar is not None:
