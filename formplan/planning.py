@@ -293,6 +293,10 @@ class PlanResult:
         The search tree (APF-RRT*) or the planner data's vertices and edges (stock planners), or ``None``.
     first_cost, final_cost:
         First and final solution cost (APF-RRT*), else ``None``.
+    seed:
+        The seed used.
+    cpu_time:
+        Process CPU time of ``solve`` [s] (less sensitive than wall time to other load on the machine).
     """
 
     planner: str
@@ -311,6 +315,7 @@ class PlanResult:
     first_cost: float | None = None
     final_cost: float | None = None
     seed: int | None = None
+    cpu_time: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary with the waypoints (no tree)."""
@@ -320,6 +325,7 @@ class PlanResult:
                 "solve_time": self.solve_time, "verified": self.verified,
                 "min_clearance": _finite_or_none(self.min_clearance), "check_step": self.check_step,
                 "first_cost": self.first_cost, "final_cost": self.final_cost, "seed": self.seed,
+                "cpu_time": self.cpu_time,
                 "tree_size": None if self.tree is None else int(len(self.tree.states))}
 
 
@@ -477,9 +483,10 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     p = make_planner(name, si, range=opts["range"], goal_bias=opts["goal_bias"], seed=seed,
                      obstacle_info=prob.checker, **apf_kw)
     ss.setPlanner(p)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     status = ss.solve(time_limit)
     solve_time = time.perf_counter() - t0
+    cpu_time = time.process_time() - c0
     status_name = status.getStatus().name
     exact = bool(ss.haveExactSolutionPath())
     path = path_to_array(ss.getSolutionPath(), prob.metric) if ss.haveSolutionPath() else np.zeros((0, prob.metric.dim))
@@ -501,4 +508,4 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     return PlanResult(planner=p.getName(), status=status_name, solved=exact and verified, path=path, cost=cost,
                       length=length, time_to_first_solution=ttfs, iterations=iters, solve_time=solve_time,
                       verified=verified, min_clearance=min_clr, check_step=step, tree=tree, first_cost=first,
-                      final_cost=final, seed=seed)
+                      final_cost=final, seed=seed, cpu_time=cpu_time)

@@ -422,6 +422,13 @@ class APFRRTstar(ob.Planner):
         """Exact clearance of node ``i`` (queried once, then cached with its direction)."""
         d = self._clr[i]
         if np.isnan(d):
+            cheap = getattr(self.obstacle_info, "clearance", None)
+            if cheap is not None:  # the distance alone is cheaper; the direction only matters within R
+                d = float(cheap(self._X[i]))
+                self._clr_lb[i] = d
+                if d > self.settings.influence_range:
+                    self._clr[i] = d
+                    return d
             d, u = self.obstacle_info.clearance_and_direction(self._X[i])
             d = float(d)
             self._clr[i] = d
@@ -580,10 +587,12 @@ class APFRRTstar(ob.Planner):
             i_near = int(np.argmin(m.distance(X, x_rand)))
             x_near = X[i_near]
             x_new, repelled = self._apf_point(x_near, i_near, x_rand, goal_sample)
-            if float(m.distance(x_near, x_new)) <= 1e-12:
+            d_new = m.distance(X, x_new)
+            if d_new[i_near] <= 1e-12:
                 continue
-            if repelled and float(np.min(m.distance(X, x_new))) < s.min_separation * s.range:
+            if repelled and float(np.min(d_new)) < s.min_separation * s.range:
                 continue  # a strong field points the same way whatever the sample: no duplicate nodes
+            adapted = False
             if not motion_ok(x_near, x_new):
                 if self.extension_adapter is None:
                     continue
@@ -591,12 +600,14 @@ class APFRRTstar(ob.Planner):
                     if motion_ok(x_near, cand):
                         x_new = m.wrap(cand)
                         self.adapted_extensions += 1
+                        adapted = True
                         break
                 else:
                     continue
 
             # near neighbours of x_new (RRT*'s k-nearest or shrinking-ball rule)
-            d_new = m.distance(X, x_new)
+            if adapted:
+                d_new = m.distance(X, x_new)
             card = n + 1
             if s.rewire == "knearest":
                 k = min(n, int(math.ceil(k_rrt * math.log(card))))

@@ -136,18 +136,30 @@ class SpaceMetric:
         return diff
 
     def norm(self, diff: np.ndarray) -> np.ndarray:
-        """Metric length of coordinate differences ``(..., d) -> (...)`` (weighted sum of block norms)."""
+        """Metric length of coordinate differences ``(..., d) -> (...)`` (weighted sum of block norms).
+
+        Angles must already be the short way round (see :meth:`difference`).
+        """
         diff = np.asarray(diff, dtype=float)
-        if self._plain:
-            return np.sqrt(np.einsum("...i,...i->...", diff, diff))
-        total = 0.0
-        for b in self.blocks:
-            part = diff[..., b.start:b.stop]
-            total = total + b.weight * np.sqrt(np.einsum("...i,...i->...", part, part))
+        total = None
+        for b in self.blocks:  # the planner's inner loop: hypot / abs beat einsum by 3-4x on small blocks
+            size = b.stop - b.start
+            if size == 1:
+                part = np.abs(diff[..., b.start])
+            elif size == 2:
+                part = np.hypot(diff[..., b.start], diff[..., b.start + 1])
+            else:
+                seg = diff[..., b.start:b.stop]
+                part = np.sqrt(np.einsum("...i,...i->...", seg, seg))
+            part = part if b.weight == 1.0 else b.weight * part
+            total = part if total is None else total + part
         return total
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Distance ``(..., d), (..., d) -> (...)`` equal to OMPL's ``space.distance`` [metre-equivalents]."""
+        if self._plain and self.dim == 2:
+            d = b - a
+            return np.hypot(d[..., 0], d[..., 1])
         return self.norm(self.difference(a, b))
 
     def interpolate(self, a: np.ndarray, b: np.ndarray, t: np.ndarray | float) -> np.ndarray:
