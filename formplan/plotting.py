@@ -84,8 +84,8 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
     """Fig. 7: formation snapshots along the run over the dose-rate heat map, with dose readings."""
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     xs, ys, dose = sim.dose_map
-    im = ax.pcolormesh(xs, ys, dose, norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno",
-                       shading="auto", alpha=0.55, zorder=0)
+    im = ax.imshow(dose, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="bilinear",
+                   norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno", alpha=0.55, zorder=0)
     fig.colorbar(im, ax=ax, label="expected dose rate [µSv/h]", shrink=0.8)
     draw_world(ax, sim.world)
     c = sim.positions.mean(axis=1)
@@ -203,7 +203,7 @@ def write_figures(mission, out_dir: Path) -> list[Path]:
     return files
 
 
-def write_animation(sim, out_dir: Path, frames: int = 120, fps: int = 15) -> list[Path]:
+def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> list[Path]:
     """``animation.gif`` (and ``animation.mp4`` when imageio-ffmpeg is importable).
 
     Shows robots, graph edges, the target formation, the path, live dose readings and the current
@@ -213,9 +213,13 @@ def write_animation(sim, out_dir: Path, frames: int = 120, fps: int = 15) -> lis
     idx = np.unique(np.linspace(0, len(sim.t) - 1, max(2, frames)).astype(int))
     fig, ax = plt.subplots(figsize=(6, 6))
     xs, ys, dose = sim.dose_map
-    ax.pcolormesh(xs, ys, dose, norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno",
-                  shading="auto", alpha=0.45, zorder=0)
+    ax.imshow(dose, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="nearest",
+              norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno", alpha=0.45, zorder=0)
     draw_world(ax, sim.world)
+    # every frame is fully redrawn by the writer: tick labels were half of the time (glyph rendering)
+    ax.set_xticks([]); ax.set_yticks([]); ax.set_xlabel(""); ax.set_ylabel("")
+    b = sim.world.bounds
+    ax.set_title(f"{b[0, 1] - b[0, 0]:.0f} m x {b[1, 1] - b[1, 0]:.0f} m", fontsize=8)
     if len(sim.path):
         ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, zorder=3)
     for s in sim.sources:

@@ -124,7 +124,7 @@ def write_summary(mission, out_dir: Path) -> Path:
 
 
 def write_report(mission, out_dir: Path, animation: bool = True, t_start: float | None = None,
-                 frames: int = 120) -> list[Path]:
+                 frames: int = 100) -> list[Path]:
     """Write every figure, the animation (unless disabled) and ``summary.json`` into ``out_dir``.
 
     ``timings_s.report`` covers the figures and animation; ``total`` is updated to include it.
