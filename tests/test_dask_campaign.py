@@ -55,7 +55,8 @@ def test_a_killed_worker_s_runs_are_retried_and_the_result_set_is_complete(clien
 
     res = run_benchmark(factory, cfg, req, client=client, progress=kill_on_first_result)
     assert sorted((r.config_index, r.run) for r in res.records) == [(c, k) for c in range(2) for k in range(5)]
-    assert all(r.status == "EXACT_SOLUTION" and r.error is None for r in res.records)
+    # none of them is a crash (a loaded machine may leave an RRT* run without a solution: that is a result)
+    assert all(r.status != "CRASH" and r.error is None and r.values["time"] is not None for r in res.records)
     with pytest.raises(ProcessLookupError):
         os.kill(victim, 0)  # the worker really died mid-campaign
     finished_by_victim = sum(r.worker.endswith(f":{victim}") for r in res.records)
