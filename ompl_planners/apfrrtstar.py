@@ -108,7 +108,7 @@ class APFRRTstarSettings:
     goal_bias: float = 0.3
     range: float = 3.0
     k_att: float = 1.0
-    k_rep: float = 10.0
+    k_rep: float = 1.0
     influence_range: float = 5.0
     rewire: str = "knearest"
     rewire_factor: float = 1.1
@@ -201,6 +201,17 @@ class APFRRTstar(ob.Planner):
       and would pull the tree into it; repulsion must push away, so we use the opposite sign.
     - A goal sample within one step is taken as is (no repulsion), so goals beside obstacles are
       reachable exactly.
+    - Where the field dominates, the step points the same way whatever the sample; a repelled point
+      that would land on top of an existing node (``min_separation``) is dropped instead of stacking
+      duplicates (without this rule the field fills the tree with copies of obstacle-side nodes).
+    - Optional departures from eq. (8), off by default: ``max_repulsion`` saturates the field (the
+      ``1/d^3`` law explodes where a formation threads a passage with centimetres to spare), and
+      ``repulsion="sideways"`` drops the part of the field that opposes the attraction.
+
+    ``d(x)`` is queried lazily, once per node, and only for nodes that become ``x_near``; with
+    ``clearance_lipschitz`` a node provably farther than ``R`` from every obstacle is never queried,
+    and an ``obstacle_info`` that also has a cheap ``clearance(v)`` is asked for the direction only
+    within ``R``. Neither changes the result.
 
     Then RRT*: the new node chooses the parent minimising cost-to-come among its near neighbours
     (candidates checked lazily in cost order) and rewires neighbours through itself when that is
@@ -257,7 +268,7 @@ class APFRRTstar(ob.Planner):
     """
 
     def __init__(self, si: ob.SpaceInformation, goal_bias: float = 0.3, range: float = 3.0,  # noqa: A002
-                 k_att: float = 1.0, k_rep: float = 10.0, influence_range: float = 5.0,
+                 k_att: float = 1.0, k_rep: float = 1.0, influence_range: float = 5.0,
                  rewire: str = "knearest", rewire_factor: float = 1.1, max_iterations: int | None = None,
                  seed: int | None = None, repulsion: str = "full", max_repulsion: float | None = None, obstacle_info: ObstacleInfo | None = None,
                  clearance_lipschitz: float | None = None, extension_adapter: ExtensionAdapter | None = None,
@@ -640,10 +651,10 @@ class APFRRTstar(ob.Planner):
             c_new = self._cost[i_new]
 
             # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
-            for pos in range(len(near)):
+            c_via_all = c_new + c_edge
+            better = np.flatnonzero((c_via_all < self._cost[near] - 1e-12) & (near != parent))
+            for pos in better:  # candidates chosen in one vectorised test; re-tested as costs shift
                 j = int(near[pos])
-                if j == parent:
-                    continue
                 c_via = c_new + c_edge[pos]
                 if c_via < self._cost[j] - 1e-12:
                     ok = checked.get(j)
