@@ -108,8 +108,10 @@ def test_table1_small_run_gives_a_well_formed_table(tmp_path, capsys):
         if r["found"]:
             assert r["iterations"]["mean"] <= report["max_iterations"]
             assert r["length"]["mean"] >= 138.5  # the straight line from (1, 1) to (99, 99) minus the tolerance
-    for key in ("time", "length", "iterations"):
+    for key in ("time", "length", "iterations", "time_all", "iterations_all"):
         assert len(report["trends"][key]["steps"]) == 4
+    for r in report["rows"]:  # a failed run counts with the iterations it spent: the iteration cap
+        assert r["iterations_all"]["mean"] >= (r["iterations"]["mean"] or 0) * r["found"] / r["runs"] - 1e-9
     md = (out / "table1.md").read_text()
     table = [ln for ln in md.splitlines() if ln.startswith("| 0.")]
     assert len(table) == 5 + 4  # the table and the step-by-step trend table

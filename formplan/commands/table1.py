@@ -132,12 +132,16 @@ def build_report(result: Any, scenario: str, max_iterations: int | None, step: f
         rows.append({"p_threshold": p, "runs": len(recs), "found": found,
                      "crashes": sum(1 for r in recs if r.status == "CRASH"),
                      "time": t, "length": length, "iterations": it,
+                     # every run, a failed one with the time / iterations it spent before giving up
+                     # (the iteration cap): the cost of one attempt, free of survivorship bias
+                     "time_all": _stats(result.column(i, "time")),
+                     "iterations_all": _stats(result.column(i, "iterations")),
                      "paper": dict(zip(("time", "length", "iterations"), PAPER[p]))})
     trends = {}
-    for key, j in (("time", 0), ("length", 1), ("iterations", 2)):
+    for key, j in (("time", 0), ("length", 1), ("iterations", 2), ("time_all", 0), ("iterations_all", 2)):
         trends[key] = _trend([r[key]["mean"] for r in rows], [r[key]["sem"] for r in rows],
                              [PAPER[p][j] for p in ps])
-    return {"scenario": scenario, "runs_per_setting": result.request.runs, "seed": result.request.seed,
+    return {"scenario": scenario, "paper_source": "He, Huo, Lin 2025, Sec. 4, Table 1", "runs_per_setting": result.request.runs, "seed": result.request.seed,
             "time_limit": result.request.time_limit, "max_iterations": max_iterations, "step": step,
             "host": result.host, "rows": rows, "trends": trends, "verdict": _verdict(rows, trends, ps)}
 
@@ -148,7 +152,13 @@ def _verdict(rows: list[dict], trends: dict, ps: list[float]) -> list[str]:
     if fails:
         out.append("Runs without a path within the iteration cap (left out of the means): "
                    + ", ".join(f"p={p:.1f}: {n}" for p, n in fails) + ".")
-    for key, what in (("time", "mean time"), ("iterations", "mean iterations")):
+    if fails:
+        rates = [100.0 * r["found"] / r["runs"] for r in rows]
+        out.append("success rate by p_threshold: " + ", ".join(f"{p:.1f}: {x:.0f} %" for p, x in zip(ps, rates))
+                   + ". The means over successful runs alone favour settings that fail more often (the hard runs "
+                     "drop out); the 'all runs' columns count a failed run with what it spent until the cap.")
+    for key, what in (("time", "mean time (successful runs)"), ("iterations", "mean iterations (successful runs)"),
+                      ("time_all", "mean time (all runs)"), ("iterations_all", "mean iterations (all runs)")):
         tr = trends[key]
         if tr["argmin_ours"] is None:
             out.append(f"{what}: no run found a path.")
@@ -188,25 +198,26 @@ def render_markdown(report: dict[str, Any]) -> str:
              f"time limit {report['time_limit']:g} s, seed {report['seed']}, host {report['host']}. "
              "Ours: mean ± standard error over the runs that found a path.", "",
              "| p_threshold | found | mean time [s] (ours) | paper | mean path length (ours) | paper | "
-             "mean iterations (ours) | paper |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "mean iterations (ours) | paper | mean time, all runs [s] | mean iterations, all runs |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in report["rows"]:
         pp = r["paper"]
         lines.append(f"| {r['p_threshold']:.1f} | {r['found']}/{r['runs']} | {_cell(r['time'])} | {pp['time']:.3f} | "
                      f"{_cell(r['length'], 4)} | {pp['length']:.1f} | {_cell(r['iterations'], 4)} | "
-                     f"{pp['iterations']:.1f} |")
+                     f"{pp['iterations']:.1f} | {_cell(r['time_all'])} | {_cell(r['iterations_all'], 4)} |")
     lines += ["", "## Where our trend matches the paper's and where not", ""]
     lines += [f"- {v}" for v in report["verdict"]]
     lines += ["", "Step by step (direction of the mean from one p_threshold to the next; * = more than twice "
                   "the standard error):", ""]
     ps = [r["p_threshold"] for r in report["rows"]]
-    lines.append("| step | time: paper / ours | iterations: paper / ours |")
-    lines.append("| --- | --- | --- |")
+    lines.append("| step | time: paper / ours | iterations: paper / ours | time, all runs: paper / ours | "
+                 "iterations, all runs: paper / ours |")
+    lines.append("| --- | --- | --- | --- | --- |")
     for k in range(len(ps) - 1):
         cells = []
-        for key in ("time", "iterations"):
+        for key in ("time", "iterations", "time_all", "iterations_all"):
             s = report["trends"][key]["steps"][k]
             ours = "–" if s["ours"] is None else s["ours"] + ("*" if s["significant"] else "")
             cells.append(f"{s['paper']} / {ours}")
-        lines.append(f"| {ps[k]:.1f} -> {ps[k + 1]:.1f} | {cells[0]} | {cells[1]} |")
+        lines.append(f"| {ps[k]:.1f} -> {ps[k + 1]:.1f} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
