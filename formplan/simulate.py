@@ -3,7 +3,7 @@
 Each step of ``dt`` (0.05 s) reads like the STYLE's three lines, one named object per stage::
 
     u_l = leaders(t, p[L])                         # MPC (or the baseline tracker) -> leader velocities
-    v_f = followers(p, messages)                   # eq. (5), neighbours' last messages only
+    v_f = followers(t, p, v_cmd)                   # eq. (5), neighbours' last messages only
     q, v = robots.step(q, v_cmd, dt)               # eq. (1): inverse kinematics, motor limits, integration
     reading = detectors.read(p, dt)                # Poisson counts -> dose rates
     estimate = estimator.update()                  # live Poisson-MLE of the source
@@ -61,6 +61,7 @@ __all__ = [
     "MPCLeaders",
     "ProportionalLeaders",
     "SphericalRobots",
+    "NeighbourFollowers",
     "Simulator",
     "SimulationResult",
     "SimulationMetrics",
@@ -666,8 +667,7 @@ class Simulator:
         self.p0 = p0
         self.path = np.zeros((0, 4)) if path is None else np.asarray(path, float)
         self.leaders = (MPCLeaders if settings.speed_limits else ProportionalLeaders)(reference, formation, settings)
-        self.followers = FollowerLaw(formation, omega, gain=settings.gain,
-                                     relaxation=_sweep_relaxation(formation, omega))
+        self.followers = NeighbourFollowers(formation, omega, settings)
         self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
         self.detectors = Detectors(field, detector, seed=settings.seed)
         if estimator_settings is False or not field.sources:
@@ -694,7 +694,6 @@ class Simulator:
         rec = _Recorder(T, n)
         q = self.robots.initial_pose(self.p0)
         v_cmd = np.zeros((n, 2))
-        messages = self.followers.new_buffer()
         u_l, fb = np.zeros((len(L), 2)), False
         every, per_second = st.control_every, max(1, int(round(1.0 / dt)))
         t0 = time.perf_counter()
@@ -704,7 +703,7 @@ class Simulator:
             if k % every == 0:
                 u_l, fb = self.leaders(t, p[L])                                   # MPC -> leader velocities
             v_cmd[L] = u_l
-            v_cmd[F] = self._followers(p, v_cmd, messages, t)                     # eq. (5), neighbours only
+            v_cmd[F] = self.followers(t, p, v_cmd)                                # eq. (5), neighbours only
             q_next, v = self.robots.step(q, _cap(v_cmd, st.v_max), dt)            # eq. (1): IK, limits, integrate
             reading = self.detectors.read(p, dt)                                  # Poisson counts
             estimate = self._estimate(p, reading.counts, dt)                      # live source MLE
@@ -716,20 +715,44 @@ class Simulator:
             rec.final_estimate(self.estimator.update(force=True), self)
         return rec.result(self, time.perf_counter() - t0)
 
-    def _followers(self, p, v_cmd, messages, t):
-        if self.settings.follower_mode == "centralised":
-            return self.followers.centralised(p, v_cmd[self.followers.leaders])
-        F = self.followers.followers
-        for _ in range(self.settings.message_rounds):
-            messages.broadcast(p, v_cmd, t)
-            v_cmd[F] = self.followers.distributed(p, messages, v_cmd[F])
-        return v_cmd[F]
-
     def _estimate(self, p, counts, dt):
         if self.estimator is None:
             return None
         self.estimator.add(p, counts, dt)
         return self.estimator.update()
+
+
+class NeighbourFollowers:
+    """The followers' stage: eq. (5) from neighbour messages (:class:`formplan.follower.FollowerLaw`).
+
+    Each call, every robot broadcasts its position and velocity (leaders: the command just computed;
+    followers: what they last applied) and every follower evaluates eq. (5) from what its neighbours
+    sent, ``settings.message_rounds`` times. ``follower_mode="centralised"`` uses the reference solve.
+
+    Parameters
+    ----------
+    formation, omega:
+        The formation and its verified stress matrix.
+    settings:
+        Gain, message rounds, mode.
+    """
+
+    def __init__(self, formation: Formation, omega: np.ndarray, settings: SimulationSettings) -> None:
+        self.law = FollowerLaw(formation, omega, gain=settings.gain, relaxation=_sweep_relaxation(formation, omega))
+        self.messages = self.law.new_buffer()
+        self.rounds = settings.message_rounds
+        self.centralised = settings.follower_mode == "centralised"
+
+    def __call__(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(n_f, 2)`` follower velocities [m/s] for positions ``p`` and velocities ``v`` ``(n, 2)`` (leaders' rows current)."""
+        law = self.law
+        if self.centralised:
+            return law.centralised(p, v[law.leaders])
+        v = v.copy()
+        for _ in range(self.rounds):
+            self.messages.broadcast(p, v, t)
+            v[law.followers] = law.distributed(p, self.messages, v[law.followers])
+        return v[law.followers]
 
 
 def _sweep_relaxation(formation: Formation, omega: np.ndarray) -> float:
