@@ -920,13 +920,22 @@ def _processes(tasks: Sequence[RunTask], workers: int) -> Iterator[RunRecord]:
         finally:
             for f in futures:
                 f.cancel()
-    # a dead process breaks the whole pool: rerun each unfinished run alone to find the culprit
-    for t in suspects:
-        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as solo:
+    # a dead process breaks the whole pool and fails every unfinished run: rerun them one at a time
+    # in one fresh worker; the run during which that worker dies again is the culprit
+    solo = None
+    try:
+        for t in suspects:
+            if solo is None:
+                solo = cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx)
             try:
                 yield solo.submit(run_task, t).result()
             except cf.process.BrokenProcessPool:
+                solo.shutdown(wait=False, cancel_futures=True)
+                solo = None
                 yield crash_record(t, "the worker process died during this run (twice)")
+    finally:
+        if solo is not None:
+            solo.shutdown(wait=True)
 
 
 def _dask(tasks: Sequence[RunTask], client: Any) -> Iterator[RunRecord]:
