@@ -271,7 +271,9 @@ def test_an_exception_inside_solve_becomes_crash():
     assert p.status == "CRASH"
 
 
-def test_benchmark_runs_our_planner_next_to_stock_rrtstar(tmp_path):
+def test_benchmark_runs_our_planner_next_to_stock_rrtstar(tmp_path, monkeypatch):
+    # Benchmark.benchmark writes "<host>_<date>.console" into the working directory (saveConsoleOutput)
+    monkeypatch.chdir(tmp_path)
     ch = forest()
     ss = setup(ch, cost_threshold=1e9)
     si = ss.getSpaceInformation()
@@ -289,6 +291,7 @@ def test_benchmark_runs_our_planner_next_to_stock_rrtstar(tmp_path):
     bench.saveResultsToFile(str(out))
     text = out.read_text()
     assert "APFRRTstar" in text and "RRTstar" in text
+    assert len(list(tmp_path.glob("*.console"))) == 1
     exp = bench.getRecordedExperimentData()
     assert len(exp.planners) == 2
     for planner in exp.planners:
