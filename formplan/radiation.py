@@ -569,19 +569,24 @@ class SourceEstimator:
         return self.grid[k].copy(), float(s[k])
 
     def _binned(self, p, c, t, factor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Merge ``factor`` consecutive bins of each robot (bins are stored robot-interleaved)."""
-        if factor <= 1:
-            return p, c, t
+        """Merge each robot's bins in blocks of ``factor`` consecutive ones (the last block may be shorter).
+
+        Bins are stored robot-interleaved (one row of ``n`` per flush), so a block is ``factor`` rows.
+        """
         n = self.n
-        rows = (len(c) // n // factor) * factor
-        if rows == 0:
+        rows = len(c) // n
+        if factor <= 1 or rows <= 1:
             return p, c, t
         k = rows * n
-        tt = t[:k].reshape(rows // factor, factor, n)
-        pp = (p[:k] * t[:k, None]).reshape(rows // factor, factor, n, 2).sum(axis=1) / tt.sum(axis=1)[..., None]
-        cc = c[:k].reshape(rows // factor, factor, n).sum(axis=1)
-        p2 = np.concatenate([pp.reshape(-1, 2), p[k:]])
-        return p2, np.concatenate([cc.reshape(-1), c[k:]]), np.concatenate([tt.sum(axis=1).reshape(-1), t[k:]])
+        block = np.arange(rows) // factor                                   # block of each row
+        nb = int(block[-1]) + 1
+        idx = (block[:, None] * n + np.arange(n)[None, :]).reshape(-1)       # target slot of each bin
+        tt = np.bincount(idx, weights=t[:k], minlength=nb * n)
+        cc = np.bincount(idx, weights=c[:k], minlength=nb * n)
+        px = np.bincount(idx, weights=p[:k, 0] * t[:k], minlength=nb * n) / tt
+        py = np.bincount(idx, weights=p[:k, 1] * t[:k], minlength=nb * n) / tt
+        return (np.concatenate([np.column_stack([px, py]), p[k:]]), np.concatenate([cc, c[k:]]),
+                np.concatenate([tt, t[k:]]))
 
     def fisher(self, position: np.ndarray, strength: float, p: np.ndarray | None = None,
                t: np.ndarray | None = None) -> np.ndarray:

@@ -123,3 +123,17 @@ def test_gradient_of_negative_log_likelihood():
         h[i] = 1e-6
         num[i] = (est._nll(th + h, p, c, t)[0] - est._nll(th - h, p, c, t)[0]) / 2e-6
     np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-3)
+
+
+def test_grid_binning_conserves_counts_and_exposure():
+    f = RadiationField((PointSource((0, 0), 1e6),))
+    est = SourceEstimator(f, EstimatorSettings([[-5, 5], [-5, 5]]), 3)
+    rng = np.random.default_rng(0)
+    P, C = rng.normal(size=(21, 3, 2)), rng.poisson(3, (21, 3)).astype(float)
+    for k in range(21):
+        est._append(P[k], C[k], np.full(3, 0.5))
+    p2, c2, t2 = est._binned(*est.data(), 4)
+    assert len(c2) == 6 * 3                                            # 5 full blocks + the last row
+    assert c2.sum() == C.sum() and t2.sum() == pytest.approx(21 * 3 * 0.5)
+    np.testing.assert_allclose(p2[:3], P[:4].mean(axis=0))              # exposure-weighted mean position
+    np.testing.assert_allclose(c2[:3], C[:4].sum(axis=0))
