@@ -724,7 +724,7 @@ def solve_once(problem: BenchmarkProblem, config: PlannerConfig, seed: int, requ
                 status = _status_index(planner.solve(ptc))
             except Exception as exc:  # noqa: BLE001 -- recorded as status Crash, the campaign goes on
                 error = f"{type(exc).__name__}: {_one_line(exc)}"
-    values["time"] = time.perf_counter() - t0
+    values["time"] = time.perf_counter() - t0 if not (error or "").startswith("setup:") else None
     values["memory"] = max(0.0, _rss_mb() - mem0)
     if error is None and getattr(planner, "status", None) == "CRASH" and getattr(planner, "last_error", None):
         error = _one_line(str(planner.last_error).strip().splitlines()[-1])
