@@ -1,7 +1,8 @@
 """The run directory: ``summary.json`` and the figures, read from a :class:`~formplan.pipeline.MissionResult`.
 
-The summary has exactly the keys of issue 6 (plus ``failure``, ``speed_limit_comparison`` when the
-baseline ran, and a few clearly named extras inside ``simulation`` and ``radiation``). Numbers come
+The summary's blocks have exactly the keys of issue 6; beside them ``failure`` (None or the reason),
+``extras`` (collision flag, the in-motion error peak, smoothing figures, estimate std, units) and
+``speed_limit_comparison`` when the baseline ran. Numbers come
 from the result objects; nothing is recomputed here.
 """
 
@@ -52,13 +53,16 @@ def _sim_block(sim) -> dict[str, Any]:
         "min_robot_robot_distance_m": _num(m.min_robot_robot_distance_m),
         "max_robot_speed_mps": _num(m.max_robot_speed_mps), "speed_limit_mps": _num(m.speed_limit_mps),
         "mpc_fallbacks": m.mpc_fallbacks,
-        # extras (not in the issue's list), named so they cannot be mistaken for the DESIGN metrics
-        "collision_free": m.collision_free,
-        "tracking_error_max_in_motion_m": _num(motion_error_max(sim)),
-        "speed_limited": bool(sim.settings.speed_limits),
-        "final_goal_distance_m": _num(m.final_goal_distance_m),
-        "wall_time_s": _num(sim.wall_time_s),
     }
+
+
+def _sim_extras(sim) -> dict[str, Any]:
+    """Numbers beyond the issue's list (in ``extras``, so the listed blocks keep exactly their keys)."""
+    m = sim.metrics
+    return {"collision_free": m.collision_free, "tracking_error_max_in_motion_m": _num(motion_error_max(sim)),
+            "speed_limited": bool(sim.settings.speed_limits), "final_goal_distance_m": _num(m.final_goal_distance_m),
+            "simulation_wall_time_s": _num(sim.wall_time_s), "hold_time_s": _num(sim.settings.hold_time),
+            "reference_end_s": _num(sim.reference_end_s)}
 
 
 def comparison(limited, baseline) -> dict[str, Any]:
@@ -104,13 +108,16 @@ def summary(mission) -> dict[str, Any]:
         doc["radiation"] = {
             "peak_dose_rate": _num(sim.metrics.peak_dose_rate),
             "source_estimate": ({k: _num(est[k]) for k in ("x", "y", "strength", "error_m")} if est else None),
-            "source_estimate_std_m": _num(est["std_m"]) if est else None,
-            "dose_rate_unit": "uSv/h",
         }
+        extras = {"simulation": _sim_extras(sim),
+                  "radiation": {"dose_rate_unit": "uSv/h", "source_estimate_std_m": _num(est["std_m"]) if est else None},
+                  "smoothing": {k: _num(v) if not isinstance(v, str) else v for k, v in mission.smoothing.items()}}
     else:
         doc["radiation"] = None
+        extras = {}
     doc["timings_s"] = {k: _num(mission.timings.get(k)) for k in ("plan", "smooth", "stress", "simulate", "report", "total")}
     doc["failure"] = mission.failure
+    doc["extras"] = extras
     if mission.baseline is not None and sim is not None:
         doc["speed_limit_comparison"] = comparison(sim, mission.baseline)
     return doc

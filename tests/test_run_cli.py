@@ -53,10 +53,11 @@ def test_run_small_mission_end_to_end(mini: Path, tmp_path: Path, capsys):
     code = main(["run", str(mini), "--out", str(out), "--seed", "3", "--no-animation", "--compare-speed-limits"])
     assert code == 0, capsys.readouterr().err
     doc = json.loads((out / "summary.json").read_text())
-    assert KEYS <= set(doc)
-    assert PLAN <= set(doc["plan"]) and SIM <= set(doc["simulation"]) and TIMINGS <= set(doc["timings_s"])
-    assert {"margin", "checks"} <= set(doc["stress"])
-    assert {"peak_dose_rate", "source_estimate"} <= set(doc["radiation"])
+    assert KEYS <= set(doc) and set(doc) - KEYS <= {"failure", "extras", "speed_limit_comparison"}
+    assert set(doc["plan"]) == PLAN and set(doc["simulation"]) == SIM and set(doc["timings_s"]) == TIMINGS
+    assert set(doc["stress"]) == {"margin", "checks"} and all(doc["stress"]["checks"].values())
+    assert set(doc["radiation"]) == {"peak_dose_rate", "source_estimate"}
+    assert doc["extras"]["simulation"]["collision_free"]
     assert set(doc["radiation"]["source_estimate"]) == {"x", "y", "strength", "error_m"}
     assert doc["scenario"] == "mini" and doc["seed"] == 3
     sim = doc["simulation"]
@@ -119,7 +120,7 @@ def test_paper_plant_full_run(tmp_path: Path):
     code = main(["run", "paper-plant", "--out", str(out), "--no-animation"])
     doc = json.loads((out / "summary.json").read_text())
     assert code == 0, doc.get("failure")
-    sim = doc["simulation"]
-    assert sim["reached_goal"] and sim["collision_free"]
-    assert sim["tracking_error_max_in_motion_m"] <= 0.3
+    sim, extra = doc["simulation"], doc["extras"]["simulation"]
+    assert sim["reached_goal"] and extra["collision_free"]
+    assert extra["tracking_error_max_in_motion_m"] <= 0.3
     assert doc["radiation"]["source_estimate"]["error_m"] < 1.0
