@@ -578,6 +578,7 @@ class APFRRTstar(ob.Planner):
         r_rrt = s.rewire_factor * (2.0 * (1.0 + 1.0 / dim) * (si.getSpaceMeasure() / unit_ball_volume(dim))) ** (1.0 / dim)
         goal_p = s.goal_bias if goal_samples else 0.0
         best_cost = min((self._cost[g] for g in self._goal_nodes), default=math.inf)
+        goal_arr = np.fromiter(self._goal_nodes, dtype=np.int64)
         if self._goal_nodes:
             self.first_cost = float(best_cost)
         max_it = s.max_iterations
@@ -595,13 +596,13 @@ class APFRRTstar(ob.Planner):
             else:
                 x_rand = m.sample_uniform(self.rng)
             X = self._X[:n]
-            i_near = int(np.argmin(m.distance(X, x_rand)))
+            i_near = int(m.distance(X, x_rand).argmin())
             x_near = X[i_near]
             x_new, repelled = self._apf_point(x_near, i_near, x_rand, goal_sample)
             d_new = m.distance(X, x_new)
             if d_new[i_near] <= 1e-12:
                 continue
-            if repelled and float(np.min(d_new)) < s.min_separation * s.range:
+            if repelled and float(d_new.min()) < s.min_separation * s.range:
                 continue  # a strong field points the same way whatever the sample: no duplicate nodes
             adapted = False
             if not motion_ok(x_near, x_new):
@@ -633,7 +634,7 @@ class APFRRTstar(ob.Planner):
 
             # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
             through = self._cost[near] + c_edge
-            order = np.argsort(through, kind="stable")
+            order = through.argsort(kind="stable")
             checked: dict[int, bool] = {}
             parent_pos = -1
             for pos in order:
@@ -672,11 +673,11 @@ class APFRRTstar(ob.Planner):
             ok, dg = satisfied(x_new)
             if ok:
                 self._goal_nodes.add(i_new)
+                goal_arr = np.fromiter(self._goal_nodes, dtype=np.int64)
             if dg < best_dist:
                 best_dist, best_approx = dg, i_new
             if self._goal_nodes:
-                g = np.fromiter(self._goal_nodes, dtype=np.int64)
-                c = float(np.min(self._cost[g]))
+                c = float(self._cost[goal_arr].min())
                 if self.time_to_first_solution is None:
                     self.time_to_first_solution = time.perf_counter() - t0
                     self.iterations_to_first_solution = self.iterations

@@ -112,6 +112,8 @@ class SpaceMetric:
         for b in blocks:
             self._circular[b.start:b.stop] = b.circular
         self._any_circular = bool(self._circular.any())
+        self._clip_low = np.where(self._circular, -np.inf, self.low)
+        self._clip_high = np.where(self._circular, np.inf, self.high)
         # fast path: one Euclidean block with weight 1
         self._plain = len(blocks) == 1 and not blocks[0].circular and blocks[0].weight == 1.0
 
@@ -183,8 +185,8 @@ class SpaceMetric:
     def clip(self, v: np.ndarray) -> np.ndarray:
         """``v`` with real coordinates clipped into the bounds and angles wrapped (copy)."""
         v = self.wrap(v)
-        lin = ~self._circular
-        v[..., lin] = np.clip(v[..., lin], self.low[lin], self.high[lin])
+        np.maximum(v, self._clip_low, out=v)  # np.clip costs ~40 us on a 2-vector; this ~2 us
+        np.minimum(v, self._clip_high, out=v)
         return v
 
     def sample_uniform(self, rng: np.random.Generator, k: int | None = None) -> np.ndarray:
