@@ -120,3 +120,14 @@ def test_table1_small_run_gives_a_well_formed_table(tmp_path, capsys):
     con = sqlite3.connect(out / "table1.db")
     assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 10
     assert main(["table1", "--runs", "2", "--workers", "0", "--out", str(out)]) == 2  # no overwrite
+
+
+def test_dask_without_the_cluster_extra_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed
+    rc = main(["bench", "table1", "--planners", "rrtconnect", "--dask", "local", "--out", str(tmp_path / "o")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "formplan[cluster]" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

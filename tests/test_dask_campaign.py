@@ -65,3 +65,17 @@ def test_a_killed_worker_s_runs_are_retried_and_the_result_set_is_complete(clien
     import sqlite3
 
     assert sqlite3.connect(db).execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 10
+
+
+def test_formplan_bench_runs_on_a_local_dask_cluster(tmp_path, capsys):
+    from formplan.cli import main
+
+    out = tmp_path / "d"
+    rc = main(["bench", "table1", "--planners", "rrtconnect", "--runs", "3", "--time", "1", "--no-first-solution",
+               "--dask", "local", "--workers", "2", "--out", str(out)])
+    assert rc == 0
+    assert "disturbed" in capsys.readouterr().err
+    import sqlite3
+
+    con = sqlite3.connect(out / "benchmark.db")
+    assert con.execute("SELECT COUNT(*) FROM runs WHERE status = 6").fetchone()[0] == 3

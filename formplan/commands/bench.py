@@ -139,14 +139,14 @@ def run(args: argparse.Namespace) -> int:
         print("formplan bench: warning: parallel runs share cores, caches and memory bandwidth; their times are "
               "disturbed (compare planners within one campaign only, and use --workers 1 for numbers to publish)",
               file=sys.stderr)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.force:
-        for p in existing:
-            p.unlink()
-    from tqdm import tqdm
-
     client, cluster = _dask_client(args.dask, args.workers) if args.dask else (None, None)
     try:
+        out.mkdir(parents=True, exist_ok=True)
+        if args.force:
+            for p in existing:
+                p.unlink()
+        from tqdm import tqdm
+
         with tqdm(total=len(configs) * args.runs, unit="run", desc="bench", file=sys.stderr) as bar:
             try:
                 result = run_benchmark(factory, configs, request, workers=args.workers, client=client,
