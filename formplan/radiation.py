@@ -26,6 +26,13 @@ parameter (``radiation.dose_per_count``). Readings above :attr:`DetectorSpec.max
 module's range) are out of range: :meth:`Detectors.read` flags them as saturated and
 :func:`check_readings` rejects malformed readings with a :class:`RadiationError`.
 
+Sources inside obstacles
+------------------------
+A source may sit inside an obstacle (DESIGN.md puts the leak inside a small tank at the goal so no
+detector sits on it) but at most ``max_depth`` = 1.5 m inside its surface; deeper (say at the centre
+of a 10 m containment building) is rejected by :func:`check_sources`, because the model has no
+shielding and would see the source through metres of concrete as through air.
+
 Live source estimate
 --------------------
 :class:`SourceEstimator` is the maximum-likelihood estimate of one source's position and strength

@@ -28,11 +28,25 @@ shape). Two modes (``speed_limits``):
 Every robot's commanded velocity is capped at ``v_max`` (the robot's top speed, direction kept)
 before the inverse kinematics, whose motor-rate limit then applies on top.
 
+Modelling choices (measured on paper-plant; see the settings' docstrings)
+-----------------------------------------------------------------------
+* Followers exchange ``message_rounds = 4`` neighbour messages per 0.05 s step: one Jacobi sweep of
+  eq. (5)'s velocity system contracts only by 0.93 with paper-plant's stress matrix, and one
+  exchange per step left 0.4 m errors in turns. At n = 100 (4-lateration grid) a sweep contracts by
+  0.999995: the distributed form cannot follow a moving formation there at any practical rate, and
+  ``follower_mode="centralised"`` is the usable reference.
+* The robots' Euler chart is re-anchored (``beta <- 0``) near eq. (1)'s gimbal lock, see
+  :meth:`SphericalRobots.step`.
+* Motor rates are computed at the attitude half a step ahead (zero-order-hold heading drift).
+
 Metrics (DESIGN.md, one definition everywhere)
 ----------------------------------------------
 tracking error ``max_i |p_i - p*_i|`` (and the RMS over robots) against the timed reference; the
 convergence time is the first time after which that error stays below 0.5 m for at least 5 s;
-"after convergence" is ``t`` greater than it. Clearance is the smallest sphere-to-obstacle signed
+"after convergence" is ``t`` greater than it. With a scattered start the error is continuous, so it
+is still just below 0.5 m right after the convergence time and the post-convergence maximum is
+~0.5 m by construction; :func:`formplan.report.motion_error_max` (the peak while the reference
+moves, after the assembly hold) is the number that shows the turn/scaling peaks of Fig. 8. Clearance is the smallest sphere-to-obstacle signed
 distance, robot-robot distance the smallest centre distance (contact below ``2 R``).
 """
 
