@@ -432,8 +432,8 @@ class SphericalRobots:
         # commanded velocity by up to 10 % (measured); the midpoint makes the miss second order
         # (predicted with the previous step's rates: one inverse kinematics per step)
         m = self.model
-        if self._w_prev is None or len(self._w_prev) != len(q):
-            self._w_prev, _, _ = m.command(q, v_cmd)
+        if self._w_prev is None or len(self._w_prev) != len(q) or near.any():
+            self._w_prev, _, _ = m.command(q, v_cmd)                      # (a re-anchored chart: fresh rates)
         q_mid = q + (0.5 * dt) * forward_kinematics(q, self._w_prev, m.radius)
         w, _, _ = m.command(q_mid, v_cmd)
         q_new = integrate(q, w, m.radius, dt)
