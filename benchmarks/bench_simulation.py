@@ -6,7 +6,9 @@
    the speed-limited timing + MPC versus the paper's baseline (target: <= 0.3 m and >= 3x lower);
 3. simulation stepping alone for n = 100 robots versus real time (target >= 50x).
 
-Run: ``.venv/bin/python benchmarks/bench_simulation.py [--skip-cli] [--planner NAME] [--n 100]``.
+Run: ``.venv/bin/python benchmarks/bench_simulation.py [--skip-cli] [--planner NAME] [--plan-time T]
+[--path WAYPOINTS.npy] [--n 100]``. The machine's load average is printed with the results: the
+numbers scale with it on a shared 2-core machine.
 Prints one line per measurement and a JSON block at the end.
 """
 
@@ -26,11 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def cli_wall(extra: list[str], planner: str | None) -> tuple[float, int, dict]:
+def cli_wall(extra: list[str], planner: str | None, plan_time: float | None = None) -> tuple[float, int, dict]:
     with tempfile.TemporaryDirectory() as d:
         cmd = [sys.executable, "-m", "formplan.cli", "run", "paper-plant", "--out", f"{d}/run", "--quiet", *extra]
         if planner:
             cmd += ["--planner", planner]
+        if plan_time:
+            cmd += ["--plan-time", str(plan_time)]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
@@ -100,16 +104,17 @@ def main() -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--planner", default=None)
     ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--plan-time", type=float, default=None, help="planner time limit for the CLI runs [s]")
     ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) for the comparison instead of planning")
     args = ap.parse_args()
     report = {}
     if not args.skip_cli:
-        wall, code, doc = cli_wall(["--no-animation"], args.planner)
+        wall, code, doc = cli_wall(["--no-animation"], args.planner, args.plan_time)
         report["cli_no_animation"] = {"wall_s": wall, "exit": code, "timings_s": doc.get("timings_s"),
                                       "simulation": doc.get("simulation"), "radiation": doc.get("radiation"),
                                       "failure": doc.get("failure")}
-        print(f"formplan run paper-plant --no-animation: {wall:.1f} s wall, exit {code}")
-        wall_a, code_a, _ = cli_wall([], args.planner)
+        print(f"formplan run paper-plant --no-animation: {wall:.1f} s wall, exit {code}, stages {doc.get('timings_s')}")
+        wall_a, code_a, _ = cli_wall([], args.planner, args.plan_time)
         report["cli_with_animation"] = {"wall_s": wall_a, "exit": code_a, "animation_adds_s": wall_a - wall}
         print(f"formplan run paper-plant: {wall_a:.1f} s wall (animation adds {wall_a - wall:.1f} s), exit {code_a}")
     c = comparison(args.planner, args.path)
@@ -130,6 +135,10 @@ def main() -> int:
         print(f"n = {s['n']} stepping ({mode} followers): {s['ms_per_step']:.2f} ms/step, {s['real_time_factor']:.0f}x "
               f"real time ({s['steps']} steps of 0.05 s; max error after 20 s {s['post_hold_error_max_m']:.3f} m; "
               f"Jacobi contraction per message exchange {s['jacobi_radius']:.6f})")
+    import os
+
+    report["load_average"] = os.getloadavg()
+    print(f"load average {report['load_average']}")
     print(json.dumps(report, indent=1, default=float))
     return 0
 
