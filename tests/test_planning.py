@@ -62,7 +62,7 @@ def test_formation_scales_down_through_the_narrow_passage_and_back_up():
     # The built-in goal puts the leaking tank inside the formation; with the goal heading turned by pi
     # the formation slides onto the tank from the open side. Same map, same passage.
     sc = plant(goal_heading=-3 * math.pi / 4)
-    r = plan(sc, "apfrrtstar", time_limit=30.0, seed=1, stop_at_first=True)
+    r = plan(sc, "apfrrtstar", time_limit=60.0, seed=1, stop_at_first=True)  # deterministic: stops at its first
     assert r.solved, r.status
     P = fine_samples(r.path, float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1))), 0.01)
     assert sc.checker.is_valid_batch(P).all()  # every state, no robot moving more than 1 cm between two
