@@ -37,6 +37,14 @@ def draw_world(ax, world, color: str = "0.35") -> None:
     ax.set_xlabel("x [m]"); ax.set_ylabel("y [m]")
 
 
+def _dose_norm(dose: np.ndarray) -> LogNorm:
+    """A log colour scale valid for any field (also background-only or all-zero)."""
+    pos = dose[dose > 0]
+    hi = float(pos.max()) if pos.size else 1e-3
+    lo = max(float(pos.min()) if pos.size else 1e-4, hi * 1e-6)
+    return LogNorm(vmin=lo, vmax=max(hi, 10 * lo) if hi <= lo else hi)
+
+
 def _edges(formation, p) -> np.ndarray:
     e = formation.edges
     return np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1)
@@ -85,7 +93,7 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     xs, ys, dose = sim.dose_map
     im = ax.imshow(dose, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="bilinear",
-                   norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno", alpha=0.55, zorder=0)
+                   norm=_dose_norm(dose), cmap="inferno", alpha=0.55, zorder=0)
     fig.colorbar(im, ax=ax, label="expected dose rate [µSv/h]", shrink=0.8)
     draw_world(ax, sim.world)
     c = sim.positions.mean(axis=1)
@@ -164,9 +172,12 @@ def plot_source_estimate(sim, path: Path) -> Path:
         ax.plot(sim.estimate_t, std, lw=1, ls="--", label="position std (Fisher)")
         ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 m")
         ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no source in this scenario: nothing to estimate", ha="center", transform=ax.transAxes)
     ax.set_xlabel("t [s]"); ax.set_ylabel("[m]")
     ax.set_title("live source estimate")
-    ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
@@ -214,7 +225,7 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
     fig, ax = plt.subplots(figsize=(6, 6))
     xs, ys, dose = sim.dose_map
     ax.imshow(dose, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="nearest",
-              norm=LogNorm(vmin=max(dose.min(), 1e-4), vmax=dose.max()), cmap="inferno", alpha=0.45, zorder=0)
+              norm=_dose_norm(dose), cmap="inferno", alpha=0.45, zorder=0)
     draw_world(ax, sim.world)
     # every frame is fully redrawn by the writer: tick labels were half of the time (glyph rendering)
     ax.set_xticks([]); ax.set_yticks([]); ax.set_xlabel(""); ax.set_ylabel("")

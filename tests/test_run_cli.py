@@ -90,6 +90,21 @@ def test_animation_is_written(mini: Path, tmp_path: Path):
     assert gif in files and gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 
 
+def test_figures_without_any_source(tmp_path: Path):
+    import numpy as np
+
+    from formplan.pipeline import run_mission
+    from formplan.plotting import write_animation, write_figures
+    from formplan.scenario import load_scenario
+
+    p = tmp_path / "dark.yaml"
+    p.write_text(MINI.split("radiation:")[0] + "radiation: {background: 0.0}\n")
+    m = run_mission(load_scenario(p), path=np.array([[6.0, 6.0, 0.0, 1.0], [10.0, 6.0, 0.0, 1.0]]))
+    assert m.simulation.final_estimate is None and m.simulation.metrics.peak_dose_rate == 0.0
+    files = write_figures(m, tmp_path) + write_animation(m.simulation, tmp_path, frames=3)
+    assert all(f.stat().st_size > 1000 for f in files)
+
+
 def test_unreachable_goal_exits_1_with_partial_outputs(tmp_path: Path, capsys):
     walled = MINI.replace("    - {type: circle, name: tank, center: [27, 27], radius: 0.5}",
                           "    - {type: circle, name: tank, center: [27, 27], radius: 0.5}\n"
