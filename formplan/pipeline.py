@@ -110,6 +110,11 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
     from formplan.radiation import field_from_scenario
     from formplan.stress import design_stress
 
+    from formplan.errors import ScenarioError
+
+    if scenario.mission.mode != "formation":
+        raise ScenarioError("formplan run simulates a formation; this scenario plans one point robot "
+                            "(use `formplan plan` or `formplan table1` for it)", "mission.mode")
     t_total = time.perf_counter()
     seed = scenario.planner.seed if seed is None else int(seed)
     out = MissionResult(scenario, seed)
