@@ -29,7 +29,9 @@ def register(subparsers) -> None:
         description="Reproduce the paper's experiment on a scenario: plan the formation's pose path, smooth and "
                     "time it under the speed limits, design the stress matrix, simulate the closed loop (MPC "
                     "leaders, distributed followers, spherical-robot kinematics, Poisson detectors with a live "
-                    "source estimate) and write summary.json, the figures and an animation.")
+                    "source estimate) and write summary.json, the figures and an animation.",
+        epilog="exit status: 0 the formation reached the goal without collision; 1 it did not, or no path was found "
+               "(the reason is printed, partial outputs are kept); 2 bad input.")
     p.add_argument("scenario", nargs="?", default="paper-plant", help="built-in name or YAML path (default paper-plant)")
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/<scenario>-<UTC timestamp>/)")
     p.add_argument("--seed", type=int, default=None, help="seed of the planner and the detectors (default: the scenario's)")
