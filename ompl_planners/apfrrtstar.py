@@ -100,8 +100,8 @@ class APFRRTstarSettings:
     clearance_lipschitz:
         ``L`` such that ``|d(x) - d(y)| <= L dist(x, y)`` in the space's metric (1 for a point robot;
         ``max(1, max scale)`` for a formation pose space with the default weights), or ``None``.
-        With it, a node whose clearance is provably above ``R`` (from a neighbour's clearance minus
-        ``L`` times the distance) is never queried: the field is exactly zero there. Without it,
+        With it, a node whose clearance is provably above ``R`` (``max_j d_j - L dist(x, x_j)`` over
+        the nodes whose clearance is known) is never queried: the field is exactly zero there. Without it,
         ``clearance_and_direction`` is queried for every node the first time it is ``x_near``.
     """
 
@@ -646,8 +646,9 @@ class APFRRTstar(ob.Planner):
                     break
             parent = int(near[parent_pos])
             lb = -np.inf
-            if s.clearance_lipschitz is not None:
-                lb = self._clr_lb[i_near] - s.clearance_lipschitz * float(d_new[i_near])
+            if s.clearance_lipschitz is not None and self.obstacle_info is not None:
+                # best bound from every node's known clearance (one pass over d_new, already computed)
+                lb = float((self._clr_lb[:n] - s.clearance_lipschitz * d_new).max())
             i_new = self._add_node(x_new, parent, float(through[parent_pos]), lb)
             c_new = self._cost[i_new]
 
