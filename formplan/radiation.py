@@ -334,8 +334,8 @@ def field_from_scenario(scenario) -> tuple[RadiationField, DetectorSpec]:
     rs = scenario.radiation
     fld = RadiationField(tuple(PointSource(s.position, s.strength) for s in rs.sources), rs.efficiency,
                          rs.attenuation, rs.background, rs.detector_radius)
-    check_sources(fld, scenario.world, scenario.obstacle_names)
-    return fld, DetectorSpec(rs.dose_per_count)
+    check_sources(fld, scenario.world, scenario.obstacle_names, max_depth=rs.max_source_depth)
+    return fld, DetectorSpec(rs.dose_per_count, rs.max_dose_rate)
 
 
 # ------------------------------------------------------------------------------------- estimation

@@ -172,8 +172,11 @@ class ControlSpec(_Section):
     """Control and timing limits: simulation step ``dt`` [s], MPC step ``control_dt`` [s] and
     ``horizon`` (steps), every robot's speed ``v_max`` [m/s], acceleration ``a_max`` [m/s²], lateral
     acceleration ``a_lat_max`` [m/s²], ``scale_rate_max`` [1/s], follower ``gain`` k (eq. 5 has 1),
-    motor-rate limit ``motor_rate_max`` [rad/s], and ``speed_limits`` (False = the paper's plain
-    tracker with a global speed cap)."""
+    motor-rate limit ``motor_rate_max`` [rad/s], ``speed_limits`` (False = the paper's plain
+    tracker with a global speed cap), ``hold_time`` [s] the reference holds the start pose while the
+    scattered robots assemble, ``reference_speed`` (fraction of ``v_max`` the reference is timed at; the
+    rest is headroom to correct), ``message_rounds`` (neighbour exchanges per step) and ``follower_mode``
+    (``distributed``: eq. 5 from neighbour messages; ``centralised``: the reference solve)."""
 
     dt: Positive = 0.05
     control_dt: Positive = 0.1
@@ -186,6 +189,10 @@ class ControlSpec(_Section):
     motor_rate_max: Positive = 10.0
     speed_limits: bool = True
     duration_max: Positive = 600.0
+    hold_time: NonNegative = 10.0
+    reference_speed: Annotated[float, Field(gt=0, le=1)] = 0.8
+    message_rounds: Annotated[int, Field(ge=1)] = 4
+    follower_mode: Literal["distributed", "centralised"] = "distributed"
 
 
 class SourceSpec(_Section):
@@ -198,7 +205,10 @@ class SourceSpec(_Section):
 class RadiationSpec(_Section):
     """Radiation field and detectors: ``sources``; detector ``efficiency`` η [m²] (effective area times
     intrinsic efficiency); air ``attenuation`` μ [1/m] (0.0100 for 662 keV); ``background`` B [counts/s];
-    ``detector_radius`` [m] (closest distance used in the count model); ``dose_per_count`` [µSv/h per cps]."""
+    ``detector_radius`` [m] (closest distance used in the count model); ``dose_per_count`` [µSv/h per cps];
+    ``max_dose_rate`` [µSv/h] the detector's range (readings above are flagged saturated);
+    ``max_source_depth`` [m] how deep inside an obstacle a source may sit (a leaking tank; the count model
+    has no shielding)."""
 
     sources: list[SourceSpec] = Field(default_factory=list)
     efficiency: Positive = 1.0e-4
@@ -206,6 +216,8 @@ class RadiationSpec(_Section):
     background: NonNegative = 0.5
     detector_radius: Positive = 0.1
     dose_per_count: Positive = 0.01
+    max_dose_rate: Positive = 1.0e5
+    max_source_depth: NonNegative = 1.5
 
 
 class RobotLossSpec(_Section):

@@ -208,7 +208,8 @@ class SimulationSettings:
         c = scenario.control
         kw = {k: getattr(c, k) for k in ("dt", "control_dt", "horizon", "v_max", "a_max", "a_lat_max",
                                          "scale_rate_max", "gain", "motor_rate_max", "speed_limits",
-                                         "duration_max")}
+                                         "duration_max", "hold_time", "reference_speed", "message_rounds",
+                                         "follower_mode")}
         kw["robot_radius"] = scenario.formation.robot_radius
         kw.update(overrides)
         return cls(**kw)
