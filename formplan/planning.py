@@ -171,6 +171,12 @@ class PlanningProblem:
     reach:
         Largest robot distance from the formation centre at scale 1 [m] (0 in point mode); used for
         the fine re-check's displacement bound.
+    objective:
+        The path-length objective (metre-equivalents).
+    twins:
+        ``(k, d)`` goal twins: the goal pose turned in place by multiples of ``2 pi / n_twins``, each
+        one a turn in place away from the goal without collision (see :func:`turn_in_place_twins`).
+        The planner may end at any of them; :func:`plan` then appends the turn onto the goal.
     """
 
     scenario: Scenario
@@ -183,6 +189,7 @@ class PlanningProblem:
     goal: np.ndarray
     reach: float
     objective: ob.OptimizationObjective
+    twins: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     _keep: tuple = field(default=(), repr=False)
 
     @property
@@ -212,8 +219,27 @@ def planning_checker(scenario: Scenario, inflate: float) -> Any:
                             resolution=base.resolution)
 
 
+def turn_in_place_twins(checker: Any, goal: np.ndarray, n: int) -> np.ndarray:
+    """Goal poses turned in place by ``2 pi k / n`` (``k = 1 .. n-1``) from which the turn back is free.
+
+    A goal can be easy to turn on and hard to drive onto: a formation that surrounds a tank at its
+    goal can rotate freely around it but can only slide onto it along its one wide gap. Offering the
+    turned twins as goal states lets the planner arrive along that gap, then turn. Returns
+    ``(k, d)`` twins whose state is valid and whose in-place turn to ``goal`` passes
+    ``checker.motion_valid``.
+    """
+    goal = np.asarray(goal, float)
+    out = []
+    for k in range(1, n):
+        q = goal.copy()
+        q[2] = (goal[2] + 2 * np.pi * k / n + np.pi) % (2 * np.pi) - np.pi
+        if checker.is_valid(q) and checker.motion_valid(q, goal):
+            out.append(q)
+    return np.array(out).reshape(-1, len(goal))
+
+
 def build_problem(scenario: Scenario, motion_resolution: float | None = None,
-                  inflate: float = 0.02) -> PlanningProblem:
+                  inflate: float = 0.02, n_twins: int = 4) -> PlanningProblem:
     """Build the OMPL problem for ``scenario`` (see the module docstring).
 
     Parameters
@@ -226,6 +252,10 @@ def build_problem(scenario: Scenario, motion_resolution: float | None = None,
     inflate:
         Safety margin [m] added to the robots' radius for planning only (:func:`planning_checker`);
         the final path is verified with the true checker (``PlanningProblem.checker``).
+    n_twins:
+        Formation mode: offer the goal turned in place by multiples of ``2 pi / n_twins`` as further
+        goal states (``ob.GoalStates``) when the turn back onto the goal is collision-free; 0 or 1
+        plans to the goal pose alone (``ob.GoalState``).
     """
     m = scenario.mission
     checker = scenario.checker
@@ -249,11 +279,23 @@ def build_problem(scenario: Scenario, motion_resolution: float | None = None,
     svc, mv = install_checker(si, plan_checker, motion_resolution, metric)
     start, goal = scenario.pose("start"), scenario.pose("goal")
     s_start, s_goal = alloc_state(space, start, metric), alloc_state(space, goal, metric)
-    ss.setStartAndGoalStates(s_start, s_goal, float(m.goal_tolerance))
+    twins = turn_in_place_twins(plan_checker, goal, n_twins) if (scenario.pose_dim > 2 and n_twins > 1) else \
+        np.zeros((0, len(goal)))
+    goal_obj = None
+    if len(twins):
+        # the goal, plus the same pose turned: from any of them the formation turns in place onto the goal
+        ss.setStartState(s_start)
+        goal_obj = ob.GoalStates(si)
+        goal_obj.setThreshold(float(m.goal_tolerance))
+        for q in (goal, *twins):
+            goal_obj.addState(alloc_state(space, q, metric))
+        ss.setGoal(goal_obj)
+    else:
+        ss.setStartAndGoalStates(s_start, s_goal, float(m.goal_tolerance))
     objective = ob.PathLengthOptimizationObjective(si)
     ss.setOptimizationObjective(objective)
     return PlanningProblem(scenario, space, metric, ss, checker, plan_checker, start, goal, reach, objective,
-                           _keep=(svc, mv, s_start, s_goal))
+                           twins=twins, _keep=(svc, mv, s_start, s_goal, goal_obj))
 
 
 @dataclass(frozen=True)
@@ -490,12 +532,15 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     status_name = status.getStatus().name
     exact = bool(ss.haveExactSolutionPath())
     path = path_to_array(ss.getSolutionPath(), prob.metric) if ss.haveSolutionPath() else np.zeros((0, prob.metric.dim))
+    if len(path) and exact and len(prob.twins) and \
+            float(prob.metric.distance(path[-1], prob.goal)) > float(scenario.mission.goal_tolerance):
+        path = np.vstack([path, prob.goal])  # arrived at a twin: turn in place onto the goal
     ours = isinstance(p, APFRRTstar)
     step = check_step if check_step is not None else max(0.01, 0.1 * scenario.formation.robot_radius)
     verified, min_clr = False, float("nan")
     if len(path):
         verified, min_clr, _ = verify_path(prob.checker, path, prob.reach, step)
-    cost = float(ss.getSolutionPath().cost(prob.objective).value()) if len(path) else None
+    cost = float(np.sum(prob.metric.distance(path[:-1], path[1:]))) if len(path) else None
     length = float(np.sum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))) if len(path) > 1 else 0.0
     if ours:
         ttfs, iters, tree = p.time_to_first_solution, p.iterations, p.tree()

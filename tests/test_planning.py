@@ -59,12 +59,14 @@ def test_unknown_planner_lists_the_valid_names(table1):
 
 
 def test_formation_scales_down_through_the_narrow_passage_and_back_up():
-    # The built-in goal puts the leaking tank inside the formation; with the goal heading turned by pi
-    # the formation slides onto the tank from the open side. Same map, same passage.
-    sc = plant(goal_heading=-3 * math.pi / 4)
-    r = plan(sc, "apfrrtstar", time_limit=60.0, seed=1, stop_at_first=True)  # deterministic: stops at its first
+    # The built-in paper-plant: the wall's gap is 3.4 m wide, the nominal formation 4.6 m (heading 0: 6.6 m).
+    sc = load_scenario("paper-plant")
+    reach = float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1)))
+    r = plan(sc, "apfrrtstar", time_limit=60.0, seed=4, stop_at_first=True)  # deterministic: stops at its first
     assert r.solved, r.status
-    P = fine_samples(r.path, float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1))), 0.01)
+    np.testing.assert_allclose(r.path[0], sc.pose("start"))
+    np.testing.assert_allclose(r.path[-1], sc.pose("goal"))
+    P = fine_samples(r.path, reach, 0.01)
     assert sc.checker.is_valid_batch(P).all()  # every state, no robot moving more than 1 cm between two
     # through the gap in the wall (x in [58.6, 62], y in [48, 52]) and only scaled down
     cross = np.flatnonzero((P[:-1, 1] < 50) & (P[1:, 1] >= 50))
@@ -72,13 +74,22 @@ def test_formation_scales_down_through_the_narrow_passage_and_back_up():
     i = cross[0]
     assert 58.6 < P[i, 0] < 62.0
     assert P[i, 3] <= 0.7                        # the nominal formation does not fit
-    assert P[-1, 3] == pytest.approx(1.0, abs=0.3)
-    assert np.max(P[i:, 3]) >= 0.95 * P[-1, 3]   # grew back after the passage
-    assert P[0, 3] == pytest.approx(1.0)
-    sm = smooth_path(r.path, sc.checker, float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1))),
-                     SmoothingSettings(step=0.03))
+    assert P[0, 3] == pytest.approx(1.0) and P[-1, 3] == pytest.approx(1.0)
+    assert np.max(P[i:, 3]) == pytest.approx(1.0)  # grew back after the passage
+    sm = smooth_path(r.path, sc.checker, reach, SmoothingSettings(step=0.03))
     assert sm.valid and sm.min_clearance_after > 0
     assert sm.length_after <= sm.length_before + 1e-9
+
+
+def test_goal_twins_are_free_turns_in_place():
+    # the leaking tank sits inside the formation at the goal: the formation can turn around it freely
+    sc = load_scenario("paper-plant")
+    prob = build_problem(sc)
+    assert len(prob.twins) == 3
+    np.testing.assert_allclose(prob.twins[:, [0, 1, 3]], np.tile(sc.pose("goal")[[0, 1, 3]], (3, 1)))
+    for q in prob.twins:
+        assert sc.checker.motion_valid(q, sc.pose("goal"))
+    assert len(build_problem(sc, n_twins=0).twins) == 0
 
 
 def test_planning_checker_is_inflated_and_verification_uses_the_true_one():
