@@ -108,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  ttfs APF-RRT* / stock RRT*        {ta / tb:6.2f}x   (target <= 1.0x; wall time, medians "
               f"{1e3 * ta:.1f} vs {1e3 * tb:.1f} ms)")
         print(f"  same, CPU time                    {med(a['cpu']) / med(b['cpu']):6.2f}x")
-        print(f"  speed-up vs MATLAB 0.727 s        {MATLAB_TTFS / ta:6.1f}x   (target >= 20x)")
+        if sc.name == "table1":
+            print(f"  speed-up vs MATLAB 0.727 s        {MATLAB_TTFS / ta:6.1f}x   (target >= 20x; stock RRT*: "
+                  f"{MATLAB_TTFS / tb:.1f}x)")
         print(f"  min clearance APF-RRT* / RRT*     {ca / cb if cb > 0 else float('inf'):6.2f}x   (target >= 2x; "
               f"first solutions, medians {ca:.3f} vs {cb:.3f} m)")
         if a["clr"] and b["clr"]:
