@@ -235,24 +235,28 @@ class World:
         best_dir = np.tile([1.0, 0.0], (k, 1))
         best_i = np.full(k, -1, dtype=np.int64)
         if len(self._poly_ids):
+            npoly, m_max = self._poly_a.shape[:2]
+            hp = (p @ self._poly_n - self._poly_off).reshape(k, m_max, npoly)      # (k, M, P) edge lines
+            h_edge = np.argmax(hp, axis=1)                                          # (k, P)
+            h = np.take_along_axis(hp, h_edge[:, None, :], axis=1)[:, 0]            # (k, P); < 0 inside
             rel = p[:, None, None, :] - self._poly_a[None]                          # (k, P, M, 2)
-            t = np.clip(np.einsum("kpmi,pmi->kpm", rel, self._poly_e) / self._poly_ee, 0.0, 1.0)
-            q = self._poly_a[None] + t[..., None] * self._poly_e[None]              # (k, P, M, 2)
-            dist2 = np.sum((p[:, None, None, :] - q) ** 2, axis=-1)                 # (k, P, M)
+            t = np.clip((rel * self._poly_e).sum(-1) / self._poly_ee, 0.0, 1.0)
+            diff = rel - t[..., None] * self._poly_e                                # p - nearest edge point
+            dist2 = (diff * diff).sum(-1)                                           # (k, P, M)
             m = np.argmin(dist2, axis=2)                                            # (k, P)
-            ed = np.sqrt(np.take_along_axis(dist2, m[..., None], axis=2)[..., 0])   # (k, P)
-            cross = self._poly_e[None, ..., 0] * rel[..., 1] - self._poly_e[None, ..., 1] * rel[..., 0]
-            inside = np.all(cross >= 0.0, axis=2)                                   # (k, P)
-            sd = np.where(inside, -ed, ed)
+            inside = h < 0.0
+            # inside a convex polygon the distance to the boundary is the deepest edge line's
+            sd = np.where(inside, h, np.sqrt(np.take_along_axis(dist2, m[..., None], axis=2)[..., 0]))
             j = np.argmin(sd, axis=1)                                               # (k,)
             rows = np.arange(k)
-            qj = q[rows, j, m[rows, j]]
             dj = sd[rows, j]
-            vec = p - qj
-            norm = np.linalg.norm(vec, axis=1)
-            sign = np.where(inside[rows, j], -1.0, 1.0)[:, None]
-            dirj = np.where(norm[:, None] > 1e-12, sign * vec / np.maximum(norm, 1e-300)[:, None],
-                            self._outward_normal(j, m[rows, j]))
+            normal = self._poly_n.T.reshape(m_max, npoly, 2)[h_edge[rows, j], j]    # (k, 2) outward
+            vec = diff[rows, j, m[rows, j]]
+            norm = np.sqrt((vec * vec).sum(-1))
+            outside_dir = vec / np.maximum(norm, 1e-300)[:, None]
+            ins = inside[rows, j] | (norm < 1e-12)
+            dirj = np.where(ins[:, None], normal, outside_dir)
+            qj = np.where(inside[rows, j][:, None], p - dj[:, None] * normal, p - vec)
             best_d, best_q, best_dir, best_i = dj, qj, dirj, self._poly_ids[j]
         if len(self._circ_ids):
             vec = p[:, None, :] - self._circ[None, :, :2]                           # (k, C, 2)
@@ -270,11 +274,6 @@ class World:
             best_dir = np.where(take[:, None], u, best_dir)
             best_i = np.where(take, self._circ_ids[j], best_i)
         return Nearest(best_d, best_q, best_dir, best_i)
-
-    def _outward_normal(self, poly: np.ndarray, edge: np.ndarray) -> np.ndarray:
-        e = self._poly_e[poly, edge]
-        n = np.c_[e[:, 1], -e[:, 0]]  # CCW polygon: right-hand normal points out
-        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
     def signed_distance(self, points: np.ndarray, cutoff: float = np.inf) -> np.ndarray:
         """``(k,)`` signed distance [m] from each point to the nearest obstacle (inf if none).
