@@ -95,13 +95,15 @@ class ScenarioProblemFactory:
         ps = sc.planner
         rng_ = ps.range if self.range is None else (self.range or None)
         step = self.check_step if self.check_step is not None else max(0.01, 0.1 * sc.formation.robot_radius)
+        # the options formplan.planning.plan gives APF-RRT* (kept in step with it by hand)
         apf: dict[str, Any] = {"obstacle_info": prob.checker, "k_att": ps.k_att, "k_rep": ps.k_rep,
                                "influence_range": ps.influence_range, "max_iterations": self.max_iterations,
                                "goal_bias": ps.goal_bias if self.goal_bias is None else self.goal_bias}
         if prob.reach > 0:
             m = sc.mission
-            apf["extension_adapter"] = FormationAdapter(prob.checker, sc.formation.r_centered,
-                                                        tuple(m.scale_range), prob.metric)
+            apf["max_repulsion"] = 1.0
+            apf["extension_adapter"] = FormationAdapter(getattr(prob, "plan_checker", prob.checker),
+                                                        sc.formation.r_centered, tuple(m.scale_range), prob.metric)
             apf["clearance_lipschitz"] = max(1.0, float(m.scale_range[1]))
         else:
             apf["clearance_lipschitz"] = 1.0
@@ -113,7 +115,17 @@ class ScenarioProblemFactory:
             return ok, clr
 
         smoother = _smoother(checker, reach) if self.smooth else None
+        twins = getattr(prob, "twins", np.zeros((0, len(prob.goal))))
+        goal, tol = prob.goal, float(sc.mission.goal_tolerance)
+
+        def complete(path: np.ndarray) -> np.ndarray:
+            # a path that arrived at a turned twin of the goal ends with the turn in place onto it
+            if len(twins) and len(path) and float(prob.metric.distance(path[-1], goal)) > tol:
+                return goal[None, :]
+            return np.zeros((0, len(goal)))
+
         mode = sc.mission.mode
+        twin_text = f" and {len(twins)} turned-in-place twins of it" if len(twins) else ""
         info = "\n".join([
             f"Scenario {sc.name}: {sc.spec.description}".rstrip(": "),
             f"Scenario file: {sc.path}",
@@ -121,8 +133,10 @@ class ScenarioProblemFactory:
             f"Start {sc.pose('start').tolist()}, goal {sc.pose('goal').tolist()}, tolerance {sc.mission.goal_tolerance}",
             f"Obstacles: {len(sc.world.obstacles)}; robots: {sc.formation.n if mode == 'formation' else 1}, "
             f"radius {sc.formation.robot_radius} m",
-            "Validity: the scenario's footprint checker; motions: checker.motion_valid (no robot moves "
-            f"more than {getattr(checker, 'resolution', float('nan')):g} m between checked poses), same for every planner",
+            "Validity: the scenario's footprint checker with the robots inflated for planning (formplan.planning."
+            f"build_problem); motions: its motion_valid (no robot moves more than "
+            f"{getattr(checker, 'resolution', float('nan')):g} m between checked poses), same for every planner; "
+            f"goal: the goal pose{twin_text}",
             f"Shared planner options: range {rng_ if rng_ is not None else 'planner default'}; goal bias "
             f"{'OMPL defaults for stock planners' if self.goal_bias is None else self.goal_bias}",
             f"Solution re-check: every {step:g} m of robot displacement",
@@ -135,6 +149,7 @@ class ScenarioProblemFactory:
             shared["goal_bias"] = self.goal_bias
         return BenchmarkProblem(setup=prob.ss, objective=prob.objective, metric=prob.metric, checker=checker,
                                 planner_options=shared, apf_options=apf, verify=verify, smoother=smoother,
+                                complete=complete,
                                 setup_info=info, experiment_properties=props, keep=(prob,))
 
 

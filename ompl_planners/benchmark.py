@@ -223,6 +223,9 @@ class BenchmarkProblem:
     smoother:
         ``smoother(path) -> (m, d)`` smoothed path, or ``None``; gives ``smoothed length`` and the
         smoothed path's re-check.
+    complete:
+        ``complete(path) -> (k, d)`` states appended to an exact solution before it is measured
+        (e.g. the turn in place from a goal's twin onto the goal), or ``None``.
     setup_info:
         Text describing the problem, written into the log's setup block.
     experiment_properties:
@@ -239,6 +242,7 @@ class BenchmarkProblem:
     apf_options: dict[str, Any] = field(default_factory=dict)
     verify: Callable[[np.ndarray], tuple[bool, float]] | None = None
     smoother: Callable[[np.ndarray], np.ndarray] | None = None
+    complete: Callable[[np.ndarray], np.ndarray] | None = None
     setup_info: str = ""
     experiment_properties: dict[str, tuple[str, Any]] = field(default_factory=dict)
     keep: tuple = ()
@@ -740,6 +744,12 @@ def solve_once(problem: BenchmarkProblem, config: PlannerConfig, seed: int, requ
     if solved:
         path_obj = ss.getSolutionPath()
         path = path_to_array(path_obj, problem.metric)
+        extra = problem.complete(path) if (problem.complete is not None and exact) else ()
+        if len(extra):
+            state = si.allocState()
+            for q in extra:
+                path_obj.append(problem.metric.to_state(np.asarray(q, float), state))  # the path copies it
+            path = path_to_array(path_obj, problem.metric)
         values["solution difference"] = float(pdef.getSolutionDifference())
         values["solution length"] = float(path_obj.length())
         values["solution smoothness"] = float(path_obj.smoothness())
