@@ -70,6 +70,7 @@ class ToyFactory:
 
     explode_after: int | None = None
     die_in_worker: bool = False
+    tail: tuple[float, float] | None = None  # a state every exact solution is completed with
 
     def __call__(self) -> BenchmarkProblem:
         space = make_point_space((0, 0), (10, 10))
@@ -87,7 +88,8 @@ class ToyFactory:
             ok = all(chk.motion_valid(a, b) for a, b in zip(path[:-1], path[1:]))
             return ok, float(np.min(chk.clearance_batch(path)))
 
-        return BenchmarkProblem(ss, obj, metric, chk, planner_options={"range": 1.0},
+        tail = None if self.tail is None else (lambda path: np.array([self.tail]))
+        return BenchmarkProblem(ss, obj, metric, chk, planner_options={"range": 1.0}, complete=tail,
                                 apf_options={"obstacle_info": chk, "k_rep": 0.0}, verify=verify,
                                 smoother=lambda p: p, setup_info="toy wall problem",
                                 experiment_properties={"wall height": ("REAL", 8.0)}, keep=(svc, mv, s, g))
@@ -203,6 +205,18 @@ def test_first_solution_solve_stops_at_the_first_solution():
         assert v["first solution found"] and v["status"] == 6
         assert v["time to first solution"] == v["time"] < 0.5 * req.time_limit  # stopped well before the limit
         assert v["first solution cost"] == pytest.approx(v["best cost"])
+
+
+def test_completion_states_are_part_of_the_measured_path():
+    req = BenchmarkRequest(time_limit=1.0, runs=2, seed=3, anytime=False)
+    cfg = [PlannerConfig("rrtconnect")]
+    plain = run_benchmark(ToyFactory(), cfg, req)
+    tailed = run_benchmark(ToyFactory(tail=(9.0, 3.0)), cfg, req)  # same seeds: same paths, plus (9, 3)
+    for a, b in zip(plain.records, tailed.records):
+        va, vb = a.values, b.values
+        assert vb["solution segments"] == va["solution segments"] + 1
+        assert 2.0 - 0.2 <= vb["solution length"] - va["solution length"] <= 2.0 + 0.2  # the goal region is 0.2 wide
+        assert vb["correct solution"] and vb["correct solution strict"]
 
 
 def test_seeds_are_stable_and_make_runs_reproducible():
