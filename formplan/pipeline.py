@@ -85,7 +85,7 @@ def smooth_path(scenario, path: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]
 def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = False,
                 progress: Callable[[str, float], None] | None = None,
                 settings: SimulationSettings | None = None, plan_kwargs: dict[str, Any] | None = None,
-                path: np.ndarray | None = None) -> MissionResult:
+                path: np.ndarray | None = None, faults: Any = None, smoothed: np.ndarray | None = None) -> MissionResult:
     """Run a scenario's mission end to end (the report is written by :mod:`formplan.report`).
 
     Parameters
@@ -105,6 +105,11 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
         Extra arguments of :func:`formplan.planning.plan`.
     path:
         Skip planning and use this waypoint path (tests, replays).
+    faults:
+        :class:`formplan.faults.FaultSettings` (default: the scenario's ``faults`` section; ``False``:
+        none). The baseline of ``compare_speed_limits`` runs with the same faults.
+    smoothed:
+        Skip planning *and* smoothing: simulate this smoothed pose path (a fault sweep reuses one).
     """
     from formplan.planning import plan as plan_scenario
     from formplan.radiation import field_from_scenario
@@ -123,7 +128,9 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
 
     say("plan", 0.0)
     t0 = time.perf_counter()
-    if path is None:
+    if smoothed is not None:
+        waypoints, ok = np.asarray(smoothed, float), True
+    elif path is None:
         kw = {"stop_at_first": True}
         kw.update(plan_kwargs or {})
         out.plan = plan_scenario(scenario, seed=seed, **kw)
@@ -140,8 +147,11 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
 
     say("smooth", 0.0)
     t0 = time.perf_counter()
-    out.smoothed, out.smoothing = smooth_path(scenario, waypoints)
-    out.smooth_result = out.smoothing.pop("result", None)
+    if smoothed is not None:
+        out.smoothed, out.smoothing = waypoints, {"method": "given"}
+    else:
+        out.smoothed, out.smoothing = smooth_path(scenario, waypoints)
+        out.smooth_result = out.smoothing.pop("result", None)
     out.timings["smooth"] = time.perf_counter() - t0
 
     say("stress", 0.0)
@@ -152,12 +162,16 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
     t0 = time.perf_counter()
     st = settings or SimulationSettings.from_scenario(scenario, seed=seed)
     goal = np.asarray(scenario.mission.goal.position, float)
+    if faults is None:
+        from formplan.faults import FaultSettings
+
+        faults = FaultSettings.from_spec(scenario.faults)
 
     def simulate(s: SimulationSettings, label: str) -> SimulationResult:
         ref = time_reference(out.smoothed, scenario.formation, s)
         sim = Simulator(scenario.formation, out.stress.omega, ref, scenario.world, field_, s,
                         scenario.initial_positions, goal, scenario.mission.goal_tolerance, detector,
-                        path=out.smoothed)
+                        path=out.smoothed, faults=faults or None)
         end = min(ref.end_time + s.tail_time, s.duration_max)
         return sim.run(lambda t: say(label, t, end))
 
@@ -168,5 +182,9 @@ def run_mission(scenario, seed: int | None = None, compare_speed_limits: bool = 
         out.baseline = simulate(replace(st, speed_limits=not st.speed_limits), "baseline")
     out.timings["simulate"] = time.perf_counter() - t0
     out.failure = out.simulation.metrics.failure_reason()
+    log = out.simulation.faults
+    if log is not None and log.safe_stop_s is not None:
+        reason = next(e["reason"] for e in log.events if e["kind"] == "safe_stop")
+        out.failure = f"safe stop at {log.safe_stop_s:.1f} s after a robot loss: {reason}"
     out.timings["total"] = time.perf_counter() - t_total
     return out

@@ -141,6 +141,10 @@ class SimulationSettings:
         cause 0.4 m errors in turns (measured); 4 exchanges (80 Hz messaging) bring that under 0.1 m.
     follower_mode:
         ``"distributed"`` (neighbour messages only) or ``"centralised"`` (the reference solve).
+    prediction_horizon:
+        A follower compares a neighbour's last (delayed or stale) message with its own position at the
+        message's stamp, at most this many seconds back [s] (0 disables). Only matters with message
+        faults; see :meth:`NeighbourFollowers._aligned`.
     mpc_q_track, mpc_r_rate, mpc_terminal_weight, mpc_accel_factor:
         MPC tracking weight, input-rate weight, terminal multiplier, and its acceleration bound as a
         multiple of ``a_max`` (the reference is timed at ``reference_speed * a_max``; the rest lets the
@@ -173,6 +177,7 @@ class SimulationSettings:
     mpc_terminal_weight: float = 1.0
     mpc_accel_factor: float = 2.0
     follower_mode: str = "distributed"
+    prediction_horizon: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -183,7 +188,7 @@ class SimulationSettings:
                 continue
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise SimulationError(f"simulation.{f.name}: must be a finite number, got {v!r}")
-            if f.name in ("hold_time", "tail_time"):
+            if f.name in ("hold_time", "tail_time", "prediction_horizon"):
                 if v < 0:
                     raise SimulationError(f"simulation.{f.name}: must be >= 0, got {v}")
             elif v <= 0:
@@ -337,11 +342,14 @@ class MPCLeaders:
         Leaders and shape.
     settings:
         Horizon, control step, limits.
+    leaders:
+        Leader rows of the reference (default ``formation.leaders``; after a robot loss the new set).
     """
 
-    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings) -> None:
+    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings,
+                 leaders: np.ndarray | None = None) -> None:
         self.reference = reference
-        self.leaders = np.array(formation.leaders)
+        self.leaders = np.array(formation.leaders if leaders is None else leaders)
         self.horizon = settings.horizon
         self.dt = settings.control_dt
         self.mpc = FormationMPC(reference.shape[self.leaders],
@@ -362,9 +370,10 @@ class MPCLeaders:
 class ProportionalLeaders:
     """The baseline: ``u = pdot* + k_p (p* - p)`` capped at ``v_max`` (no turn or scale limits)."""
 
-    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings) -> None:
+    def __init__(self, reference: FormationReference, formation: Formation, settings: SimulationSettings,
+                 leaders: np.ndarray | None = None) -> None:
         self.reference = reference
-        self.leaders = np.array(formation.leaders)
+        self.leaders = np.array(formation.leaders if leaders is None else leaders)
         self.k = settings.tracker_gain
         self.v_max = settings.v_max
 
@@ -535,6 +544,11 @@ class SimulationResult:
         ``(xs (gx,), ys (gy,), dose (gy, gx))`` expected dose-rate field for heat maps [µSv/h].
     metrics:
         :class:`SimulationMetrics`.
+    faults:
+        The :class:`formplan.faults.FaultLog` (events, recoveries, per-step fault state), or None
+        without faults. After a robot loss its rows of ``targets`` are NaN, the errors and metrics are
+        over the running robots, and the goal is the survivors' places in the goal pose; missing
+        readings are NaN in ``dose_rate``.
     """
 
     t: np.ndarray
@@ -566,6 +580,7 @@ class SimulationResult:
     settings: SimulationSettings
     wall_time_s: float = 0.0
     reference_end_s: float = 0.0
+    faults: Any = None
 
     @property
     def n(self) -> int:
@@ -630,7 +645,7 @@ def compute_metrics(t, error_max, error_rms, clearance, robot_distance, velociti
         convergence_time_s=tc, tracking_error_max_after_convergence_m=e_after, tracking_error_rms_m=rms,
         min_robot_obstacle_clearance_m=min_clear, min_robot_robot_distance_m=min_rr,
         max_robot_speed_mps=float(np.linalg.norm(velocities, axis=-1).max()), speed_limit_mps=settings.v_max,
-        mpc_fallbacks=int(fallback_count), peak_dose_rate=float(dose_rate.max(initial=0.0)),
+        mpc_fallbacks=int(fallback_count), peak_dose_rate=float(np.max(dose_rate, initial=0.0, where=~np.isnan(dose_rate))),
         final_goal_distance_m=goal_dist)
 
 
@@ -662,12 +677,18 @@ class Simulator:
         Dose calibration.
     estimator_settings:
         Source estimator settings (default: over the world's bounds); ``False`` disables estimation.
+    path:
+        The pose path the reference was timed from (drawn in the figures).
+    faults:
+        :class:`formplan.faults.FaultSettings` to inject (None or a fault-free one: the loop is the
+        fault-free loop, bit for bit). See :mod:`formplan.faults` for the models and the recovery.
     """
 
     def __init__(self, formation: Formation, omega: np.ndarray, reference: FormationReference, world,
                  field: RadiationField, settings: SimulationSettings, initial_positions: np.ndarray,
                  goal: np.ndarray, goal_tolerance: float = 1.0, detector: DetectorSpec | None = None,
-                 estimator_settings: EstimatorSettings | None | bool = None, path: np.ndarray | None = None) -> None:
+                 estimator_settings: EstimatorSettings | None | bool = None, path: np.ndarray | None = None,
+                 faults=None) -> None:
         p0 = np.asarray(initial_positions, float)
         if p0.shape != (formation.n, 2) or not np.all(np.isfinite(p0)):
             raise SimulationError(f"initial_positions: expected finite ({formation.n}, 2), got shape {p0.shape}")
@@ -682,9 +703,11 @@ class Simulator:
         self.p0 = p0
         self.path = np.zeros((0, 4)) if path is None else np.asarray(path, float)
         self.leaders = (MPCLeaders if settings.speed_limits else ProportionalLeaders)(reference, formation, settings)
-        self.followers = NeighbourFollowers(formation, omega, settings)
-        self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
         self.detectors = Detectors(field, detector, seed=settings.seed)
+        self.faults = _FaultStage(self, faults) if faults is not None and faults.any else None
+        self.followers = NeighbourFollowers(formation, omega, settings,
+                                            **(self.faults.follower_kwargs() if self.faults else {}))
+        self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
         if estimator_settings is False or not field.sources:
             self.estimator = None
         else:
@@ -692,6 +715,8 @@ class Simulator:
             est = estimator_settings or EstimatorSettings(world.bounds, update_interval=settings.estimate_interval,
                                                           bin_time=0.5 * max(1.0, formation.n / 20.0))
             self.estimator = SourceEstimator(field, est, formation.n)
+            if self.faults is not None:
+                self.faults.feed_estimator(self.estimator)
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimulationResult:
         """Simulate to the end of the reference plus ``tail_time`` (or ``duration_max``).
@@ -703,31 +728,39 @@ class Simulator:
         """
         st, fm = self.settings, self.formation
         n, dt = fm.n, st.dt
-        L, F = np.array(fm.leaders), np.array(fm.followers)
         end = min(self.reference.end_time + st.tail_time, st.duration_max)
         T = int(math.ceil(end / dt - 1e-9))
         rec = _Recorder(T, n)
         q = self.robots.initial_pose(self.p0)
         v_cmd = np.zeros((n, 2))
+        fx = self.faults
+        L = np.array(fm.leaders)
         u_l, fb = np.zeros((len(L), 2)), False
         every, per_second = st.control_every, max(1, int(round(1.0 / dt)))
         t0 = time.perf_counter()
         for k in range(T):
             t = k * dt
             p = q[:, :2]
-            if k % every == 0:
+            changed = fx is not None and fx.events(k, t, p, v_cmd)               # robot loss, detection, recovery
+            L = self.leaders.leaders
+            if k % every == 0 or changed:
                 u_l, fb = self.leaders(t, p[L])                                   # MPC -> leader velocities
             v_cmd[L] = u_l
-            v_cmd[F] = self.followers(t, p, v_cmd)                                # eq. (5), neighbours only
-            q_next, v = self.robots.step(q, _cap(v_cmd, st.v_max), dt)            # eq. (1): IK, limits, integrate
+            v_cmd[self.followers.robots] = self.followers(t, p, v_cmd)            # eq. (5), neighbours only
+            v_app = _cap(v_cmd, st.v_max) if fx is None else fx.apply(p, _cap(v_cmd, st.v_max))
+            q_next, v = self.robots.step(q, v_app, dt)                            # eq. (1): IK, limits, integrate
             reading = self.detectors.read(p, dt)                                  # Poisson counts
-            estimate = self._estimate(p, reading.counts, dt)                      # live source MLE
+            if fx is None:
+                estimate = self._estimate(p, reading.counts, dt)                  # live source MLE
+            else:
+                reading, estimate = fx.read(k, p, reading, dt)                    # faulty detectors -> MLE
             rec.record(k, t, q, v, self.reference, reading, fb and k % every == 0, estimate, self)
             q = q_next
             if progress is not None and k % per_second == 0:
                 progress(t)
         if self.estimator is not None:
-            rec.final_estimate(self.estimator.update(force=True), self)
+            final = self.estimator.update(force=True) if fx is None else fx.feed.update(force=True)
+            rec.final_estimate(final, self)
         return rec.result(self, time.perf_counter() - t0)
 
     def _estimate(self, p, counts, dt):
@@ -735,6 +768,160 @@ class Simulator:
             return None
         self.estimator.add(p, counts, dt)
         return self.estimator.update()
+
+
+class _FaultStage:
+    """The simulator's fault hooks (:mod:`formplan.faults`): events, the command filter, the detectors.
+
+    Holds the team's state across a run: which robots run, the current structure (original indices of
+    the team, its formation and stress design), the lost robots awaiting detection, the log.
+    """
+
+    def __init__(self, sim: Simulator, settings) -> None:
+        from formplan.faults import DetectorFaults, FaultLog, MessageChannel
+
+        self.sim = sim
+        self.settings = settings
+        n = sim.formation.n
+        for x in settings.robot_loss:
+            if x.robot >= n:
+                raise SimulationError(f"faults.robot_loss: robot {x.robot} out of range for {n} robots")
+        rng_links, rng_det = settings.generators()
+        st = sim.settings
+        self.alive = np.ones(n, bool)
+        self.index = np.arange(n)
+        self.team = sim.formation
+        self.channel = MessageChannel(n, settings.message_loss, settings.message_delay, st.message_rounds, rng_links) \
+            if settings.messages else None
+        spec = sim.detectors.spec
+        self.detectors = DetectorFaults(settings.detector_noise, settings.detector_dropout, spec.dose_per_count,
+                                        spec.max_dose_rate, rng_det)
+        self.loss_steps = {x.robot: int(math.ceil(x.time / st.dt - 1e-9)) for x in settings.robot_loss}
+        self.detect_steps = {x.robot: int(math.ceil((x.time + settings.detection_delay) / st.dt - 1e-9))
+                             for x in settings.robot_loss}
+        self.lost: list[int] = []
+        self.stopped = False
+        self.feed = None
+        self.log = FaultLog(settings)
+        self._active: list[np.ndarray] = []
+        self._valid: list[np.ndarray] = []
+        self._delivery: list[float] = []
+        self._avoiding: list[int] = []
+        self._sent = 0
+        self._delivered = 0
+
+    def follower_kwargs(self) -> dict:
+        return {"index": self.index, "channel": self.channel, "alive": self.alive}
+
+    def feed_estimator(self, estimator) -> None:
+        from formplan.faults import ExposureFeed
+
+        self.feed = ExposureFeed(estimator, self.sim.formation.n)
+
+    # -------------------------------------------------------------- events
+    def events(self, k: int, t: float, p: np.ndarray, v: np.ndarray) -> bool:
+        """Apply this step's losses and detections; True when the structure changed."""
+        changed = False
+        for robot, ks in self.loss_steps.items():
+            if ks == k and self.alive[robot]:
+                self.alive[robot] = False
+                self.lost.append(robot)
+                self.log.lost_positions[robot] = (float(p[robot, 0]), float(p[robot, 1]))
+                self.log.events.append({"time_s": t, "kind": "robot_lost", "robot": robot,
+                                        "position": list(self.log.lost_positions[robot]),
+                                        "was_leader": bool(robot in self.sim.leaders.leaders)})
+        for robot, kd in self.detect_steps.items():
+            if kd == k and not self.stopped and robot in self.index:
+                changed |= self._recover(robot, t, p, v)
+        return changed
+
+    def _recover(self, robot: int, t: float, p: np.ndarray, v: np.ndarray) -> bool:
+        from formplan.faults import carry_over, reconfigure
+
+        sim = self.sim
+        rc = reconfigure(self.team, self.index, robot)
+        self.log.reconfigurations.append(rc)
+        self.log.events.append({"time_s": t, "kind": "loss_detected", "robot": robot, **rc.as_dict()})
+        if rc.failure is not None:
+            self.stopped = True
+            self.log.safe_stop_s = t
+            self.log.events.append({"time_s": t, "kind": "safe_stop", "reason": rc.failure})
+            return False
+        old = sim.followers
+        self.team, self.index = rc.formation, rc.index
+        st = sim.settings
+        leaders = np.array(rc.leaders)
+        if rc.design is not None:
+            new = NeighbourFollowers(rc.formation, rc.design.omega, st, index=self.index, channel=self.channel,
+                                     alive=self.alive)
+            carry_over(old.messages, old.index if old.index is not None else np.arange(len(p)), new.messages,
+                       self.index)
+        else:                                     # only leaders left: nobody runs eq. (5)
+            new = _NoFollowers()
+        sim.followers = new
+        if not np.array_equal(np.sort(leaders), np.sort(sim.leaders.leaders)):
+            sim.leaders = type(sim.leaders)(sim.reference, sim.formation, st, leaders=leaders)
+            if isinstance(sim.leaders, MPCLeaders):
+                sim.leaders.mpc.reset(_cap(v[leaders], st.v_max))
+        return True
+
+    # -------------------------------------------------------------- commands
+    def apply(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Dead robots stop, a safe stop stops everyone; the barrier filter keeps the rest off the lost robots.
+
+        (A barrier against the map's obstacles and between running robots was tried as well and
+        measured worse on paper-plant: the formation fought the walls of the passage, in-motion errors
+        of 3-9 m; the lost robots are the only hazards the planned path does not know.)
+        """
+        from formplan.faults import avoid_discs
+
+        v = v.copy()
+        v[~self.alive] = 0.0
+        s, sim = self.settings, self.sim
+        R = sim.radius
+        hit = np.zeros(len(v), bool)
+        if self.stopped:
+            v[:] = 0.0
+        elif self.lost:
+            centres = np.array([self.log.lost_positions[i] for i in self.lost])
+            v, hit = avoid_discs(p, v, centres, np.full(len(centres), R), R, s.avoid_margin, s.avoid_gain, self.alive)
+            v = _cap(v, sim.settings.v_max)
+        self._avoiding.append(int(hit.sum()))
+        self._active.append(self.alive.copy())
+        if self.channel is not None:
+            ds, dd = self.channel.sent - self._sent, self.channel.delivered - self._delivered
+            self._sent, self._delivered = self.channel.sent, self.channel.delivered
+            self._delivery.append(dd / ds if ds else 1.0)
+        return v
+
+    # -------------------------------------------------------------- detectors
+    def read(self, k: int, p: np.ndarray, reading, dt: float):
+        reading, valid = self.detectors.corrupt(reading, self.alive, dt)
+        self._valid.append(valid)
+        estimate = None
+        if self.feed is not None:
+            self.feed.add(p, reading.counts, valid, dt)
+            estimate = self.feed.update()
+        return reading, estimate
+
+    def finish(self):
+        """The :class:`formplan.faults.FaultLog` with its per-step arrays."""
+        log = self.log
+        log.active = np.array(self._active)
+        log.reading_valid = np.array(self._valid)
+        log.delivery = np.array(self._delivery) if self._delivery else np.ones(len(self._active))
+        log.avoiding = np.array(self._avoiding)
+        return log
+
+
+class _NoFollowers:
+    """The followers' stage when only leaders are left."""
+
+    robots = np.zeros(0, np.int64)
+    index = None
+
+    def __call__(self, t, p, v):
+        return np.zeros((0, 2))
 
 
 class NeighbourFollowers:
@@ -750,17 +937,42 @@ class NeighbourFollowers:
         The formation and its verified stress matrix.
     settings:
         Gain, message rounds, mode.
+    index:
+        ``(k,)`` the original robot index of each of ``formation``'s robots (default: the identity);
+        after a robot loss the stage runs the remaining team's formation inside the full arrays.
+    channel:
+        A :class:`formplan.faults.MessageChannel` the messages go through (default: a perfect radio).
+    alive:
+        ``(n,)`` robots still running (shared with the simulator; only read with a channel).
+
+    Attributes
+    ----------
+    robots:
+        ``(n_f,)`` original indices of the followers, the rows the call's result is for.
     """
 
-    def __init__(self, formation: Formation, omega: np.ndarray, settings: SimulationSettings) -> None:
+    def __init__(self, formation: Formation, omega: np.ndarray, settings: SimulationSettings,
+                 index: np.ndarray | None = None, channel=None, alive: np.ndarray | None = None) -> None:
         self.law = FollowerLaw(formation, omega, gain=settings.gain, relaxation=_sweep_relaxation(formation, omega))
         self.messages = self.law.new_buffer()
         self.rounds = settings.message_rounds
         self.centralised = settings.follower_mode == "centralised"
+        self.index = None if index is None else np.asarray(index, np.int64)
+        self.robots = self.law.followers if self.index is None else self.index[self.law.followers]
+        self.channel = channel
+        self.alive = alive
+        self.prediction_horizon = settings.prediction_horizon
+        self._view = self.law.new_buffer()
+        self._dt = settings.dt
+        self._steps = int(math.ceil(settings.prediction_horizon / settings.dt)) + 2
+        self._history: np.ndarray | None = None
+        self._t0 = 0.0
 
     def __call__(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``(n_f, 2)`` follower velocities [m/s] for positions ``p`` and velocities ``v`` ``(n, 2)`` (leaders' rows current)."""
+        """``(n_f, 2)`` velocities [m/s] of :attr:`robots` for positions ``p`` and velocities ``v`` ``(n, 2)`` (leaders' rows current)."""
         law = self.law
+        if self.index is not None or self.channel is not None:
+            return self._through_channel(t, p, v)
         if self.centralised:
             return law.centralised(p, v[law.leaders])
         v = v.copy()
@@ -768,6 +980,67 @@ class NeighbourFollowers:
             self.messages.broadcast(p, v, t)
             v[law.followers] = law.distributed(p, self.messages, v[law.followers])
         return v[law.followers]
+
+    def _through_channel(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The same exchanges in the team's sub-formation, through the (faulty) channel."""
+        law, idx = self.law, (np.arange(len(p)) if self.index is None else self.index)
+        p_team = p[idx]
+        if self.centralised:
+            return law.centralised(p_team, v[idx[law.leaders]])
+        v = v.copy()
+        rows = self.robots
+        if self.channel is None:
+            for _ in range(self.rounds):
+                self.messages.broadcast(p_team, v[idx], t)
+                v[rows] = law.distributed(p_team, self.messages, v[rows])
+            return v[rows]
+        alive = np.ones(len(p), bool) if self.alive is None else self.alive
+        self.channel.begin_step(self.messages.n_links)
+        self._remember(t, p)
+        for _ in range(self.rounds):
+            self.channel.exchange(self.messages, idx, p, v, t, alive)
+            self.channel.handshake(self.messages, idx, p, v, t)
+            v[rows] = law.distributed(p_team, self._aligned(t, p_team), v[rows])
+        return v[rows]
+
+    def _remember(self, t: float, p: np.ndarray) -> None:
+        """Keep the robots' own positions of the last ``prediction_horizon`` seconds (each knows its past)."""
+        h = self._history
+        if h is None or h.shape[1] != len(p):
+            self._history = h = np.repeat(p[None], self._steps, axis=0)
+            self._t0 = t
+        h[self._slot(t)] = p
+
+    def _slot(self, t):
+        return np.rint((np.asarray(t) - self._t0) / self._dt).astype(np.int64) % self._steps
+
+    def _aligned(self, t: float, p_team: np.ndarray):
+        """The messages as each follower uses them: old positions compared with its own at the same time.
+
+        Messages are time-stamped. A delayed or stale message, used as is, compares the follower's
+        position *now* with the neighbour's position ``age`` seconds ago: a moving formation then
+        looks ``age * v`` out of shape, and eq. (5) amplifies that through the followers' coupling by
+        up to ``1 / mu_min`` of ``D^-1 Omega_ff`` (measured on paper-plant: 0.84 m of error per 0.05 s
+        of delay at 0.8 m/s, and robots touching at two steps). So each follower shifts a neighbour's
+        last position by its *own* displacement since the message's stamp (from its own position
+        record, at most ``prediction_horizon`` seconds back): eq. (5) then sees the formation's true
+        shape error at the stamp, only late, and the lag is no longer amplified. (Extrapolating with
+        the velocities instead couples the exchanges and diverges at two steps of delay, measured.)
+        Fresh messages (age 0) are used unchanged, so a fault-free run is not affected.
+        """
+        m = self.messages
+        if self.prediction_horizon <= 0:
+            return m
+        stale = m.stamp < t
+        if not stale.any():
+            return m
+        stamp = np.maximum(m.stamp, t - self.prediction_horizon)
+        idx = np.arange(len(p_team)) if self.index is None else self.index
+        then = self._history[self._slot(stamp), idx[m.receiver]]          # (links, 2) own position at the stamp
+        view = self._view
+        view.position = m.position + (p_team[m.receiver] - then)
+        view.velocity = m.velocity
+        return view
 
 
 def _sweep_relaxation(formation: Formation, omega: np.ndarray) -> float:
@@ -830,8 +1103,22 @@ class _Recorder:
         b = sim.world.bounds
         wall_d = np.minimum.reduce([self.pos[..., 0] - b[0, 0], b[0, 1] - self.pos[..., 0],
                                     self.pos[..., 1] - b[1, 0], b[1, 1] - self.pos[..., 1]])
-        clearance = np.minimum(sd, wall_d).min(axis=1) - sim.radius
-        rr = np.array([pdist(p).min() for p in self.pos])                          # O(n^2) per step, in C
+        log = sim.faults.finish() if sim.faults is not None else None
+        positions, goal = self.pos, sim.goal
+        if log is not None and not log.active.all():
+            # lost robots: out of the error, obstacles in the clearance, goal = the survivors' places
+            active = log.active
+            targets = np.where(active[..., None], targets, np.nan)
+            err = np.where(active, err, np.nan)
+            e_max = np.where(active, err, -np.inf).max(axis=1)
+            e_rms = np.sqrt(np.where(active, err ** 2, 0.0).sum(axis=1) / np.maximum(active.sum(axis=1), 1))
+            clearance, rr = _clearance_with_lost(self.pos, np.minimum(sd, wall_d), active, log, sim.radius)
+            last = active[-1]
+            final_targets = sim.reference.targets(self.t[-1:], np.flatnonzero(last))[0]
+            positions, goal = self.pos[:, last], final_targets.mean(axis=0)
+        else:
+            clearance = np.minimum(sd, wall_d).min(axis=1) - sim.radius
+            rr = np.array([pdist(p).min() for p in self.pos])                      # O(n^2) per step, in C
         speed_limit = sim.reference.speed_limit(self.t)
         truth = sim.field.positions
         if self.est:
@@ -848,7 +1135,7 @@ class _Recorder:
         gx, gy = np.meshgrid(xs, ys)
         dose_map = (xs, ys, sim.detectors.spec.dose_per_count * sim.field.rate(np.stack([gx, gy], -1)))
         metrics = compute_metrics(self.t, e_max, e_rms, clearance, rr, self.vel, int(self.fb.sum()), self.dose,
-                                  self.pos, sim.goal, sim.goal_tolerance, sim.radius, st)
+                                  positions, goal, sim.goal_tolerance, sim.radius, st)
         return SimulationResult(
             t=self.t, positions=self.pos, targets=targets, velocities=self.vel, attitude=self.att,
             error_max=e_max, error_rms=e_rms, clearance=clearance, robot_distance=rr, fallback=self.fb,
@@ -856,11 +1143,32 @@ class _Recorder:
             estimate_position=ep, estimate_strength=es, estimate_std=esd, estimate_error=eerr, dose_map=dose_map,
             metrics=metrics, formation=sim.formation, world=sim.world, path=sim.path, goal=sim.goal,
             sources=truth, source_strengths=sim.field.strengths, settings=st, wall_time_s=wall,
-            reference_end_s=sim.reference.end_time)
+            reference_end_s=sim.reference.end_time, faults=log)
+
+
+def _clearance_with_lost(pos: np.ndarray, obstacle_d: np.ndarray, active: np.ndarray, log, radius: float):
+    """``(T,)`` clearance and robot-robot distance when robots were lost.
+
+    A lost robot is a disc obstacle of radius ``radius`` from its loss on: the running robots'
+    clearance counts it (sphere to sphere), and robot-robot distance is over the running robots only.
+    """
+    T, n = active.shape
+    clear = np.where(active, obstacle_d, np.inf).min(axis=1) - radius
+    for robot, c in log.lost_positions.items():
+        gone = ~active[:, robot]
+        d = np.linalg.norm(pos - np.asarray(c), axis=-1) - 2 * radius        # (T, n) sphere to sphere
+        d = np.where(active & gone[:, None], d, np.inf).min(axis=1)
+        clear = np.minimum(clear, d)
+    i, j = np.triu_indices(n, 1)
+    dij = np.linalg.norm(pos[:, i] - pos[:, j], axis=-1)                       # (T, n(n-1)/2)
+    both = active[:, i] & active[:, j]
+    rr = np.where(both, dij, np.inf).min(axis=1)
+    return clear, rr
 
 
 def simulate(scenario, omega: np.ndarray, path: np.ndarray, settings: SimulationSettings | None = None,
-             progress: Callable[[float], None] | None = None, **overrides: Any) -> SimulationResult:
+             progress: Callable[[float], None] | None = None, faults: Any = None,
+             **overrides: Any) -> SimulationResult:
     """Simulate a scenario's mission along a (smoothed) pose path.
 
     Parameters
@@ -875,13 +1183,18 @@ def simulate(scenario, omega: np.ndarray, path: np.ndarray, settings: Simulation
         Loop settings (default: from the scenario, with ``overrides``).
     progress:
         See :meth:`Simulator.run`.
+    faults:
+        :class:`formplan.faults.FaultSettings` (default: the scenario's ``faults`` section; ``False``: none).
     """
+    from formplan.faults import FaultSettings
     from formplan.radiation import field_from_scenario
 
     st = settings or SimulationSettings.from_scenario(scenario, **overrides)
     field, det = field_from_scenario(scenario)
     reference = time_reference(path, scenario.formation, st)
+    if faults is None:
+        faults = FaultSettings.from_spec(scenario.faults)
     sim = Simulator(scenario.formation, omega, reference, scenario.world, field, st, scenario.initial_positions,
                     np.asarray(scenario.mission.goal.position, float), scenario.mission.goal_tolerance, det,
-                    path=path)
+                    path=path, faults=faults or None)
     return sim.run(progress)
