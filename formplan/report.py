@@ -1,8 +1,12 @@
 """The run directory: ``summary.json`` and the figures, read from a :class:`~formplan.pipeline.MissionResult`.
 
 The summary's blocks have exactly the keys of issue 6; beside them ``failure`` (None or the reason),
-``extras`` (collision flag, the in-motion error peak, smoothing figures, estimate std, units) and
-``speed_limit_comparison`` when the baseline ran. Numbers come
+``extras`` (collision flag, the in-motion error peak, smoothing figures, estimate std, units),
+``speed_limit_comparison`` when the baseline ran, and ``faults`` when faults were injected (issue 8:
+the settings, every event in time order -- robot lost, loss detected with the recovery's new leaders,
+promoted follower, removed and added edges, re-designed margin and its verification, safe stop --
+the message delivery ratio, the share of readings that exist, and the steps the barrier around lost
+robots acted on). Numbers come
 from the result objects; nothing is recomputed here.
 """
 
@@ -120,7 +124,20 @@ def summary(mission) -> dict[str, Any]:
     doc["extras"] = extras
     if mission.baseline is not None and sim is not None:
         doc["speed_limit_comparison"] = comparison(sim, mission.baseline)
+    if sim is not None and getattr(sim, "faults", None) is not None:
+        doc["faults"] = _jsonable(sim.faults.summary())
     return doc
+
+
+def _jsonable(v: Any) -> Any:
+    """Nested dicts/lists/tuples of numbers made JSON-safe with :func:`_num`."""
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (str, type(None))):
+        return v
+    return _num(v)
 
 
 def write_summary(mission, out_dir: Path) -> Path:

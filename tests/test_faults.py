@@ -1,0 +1,268 @@
+"""Fault injection: each fault moves the result the expected way; robot loss re-plans a verified structure."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from formplan.faults import (DetectorFaults, FaultError, FaultSettings, MessageChannel, RobotLoss, avoid_discs,
+                             reconfigure)
+from formplan.follower import MessageBuffer
+from formplan.formation import Formation, leaders_span_plane, zhao_seven_agent
+from formplan.radiation import PointSource, RadiationField, Reading
+from formplan.simulate import SimulationSettings, Simulator, time_reference
+from formplan.stress import design_stress, verify
+from formplan.world import World
+
+TURN = np.array([[0.0, 0.0, 0.0, 1.0], [10.0, 0.0, 0.0, 1.0], [10.0, 10.0, math.pi / 2, 0.6],
+                 [0.0, 12.0, math.pi, 1.0]])
+STRAIGHT = np.array([[0.0, 0.0, 0.0, 1.0], [16.0, 0.0, 0.0, 1.0]])
+
+
+def _run(faults=None, path=TURN, source=False, hold=4.0, **kw):
+    fm = zhao_seven_agent()
+    design = design_stress(fm)
+    world = World(np.array([[-15.0, 40.0], [-15.0, 40.0]]), [])
+    st = SimulationSettings(hold_time=hold, tail_time=3.0, estimate_interval=2.0, **kw)
+    ref = time_reference(path, fm, st)
+    rng = np.random.default_rng(5)
+    p0 = ref.targets(0.0) + rng.uniform(-0.5, 0.5, (fm.n, 2))
+    field = RadiationField((PointSource((14.0, 6.0), 1e8),)) if source else RadiationField(())
+    sim = Simulator(fm, design.omega, ref, world, field, st, p0, path[-1, :2], 1.0, faults=faults)
+    return sim.run()
+
+
+def _moving(r):
+    return (r.t > r.settings.hold_time) & (r.t <= r.reference_end_s)
+
+
+# ------------------------------------------------------------------------------------- settings
+def test_settings_validate_and_read_the_scenario_section():
+    from formplan.scenario import FaultsSpec
+
+    spec = FaultsSpec(message_loss=0.1, message_delay=2, detector_noise=0.05, detector_dropout=0.2,
+                      robot_loss=[{"robot": 4, "time": 30.0}], seed=7)
+    fs = FaultSettings.from_spec(spec)
+    assert fs.robot_loss == (RobotLoss(4, 30.0),) and fs.seed == 7 and fs.message_delay == 2
+    assert fs.any and fs.messages and fs.detectors
+    assert not FaultSettings().any
+    with pytest.raises(FaultError, match="message_loss"):
+        FaultSettings(message_loss=1.0)
+    with pytest.raises(FaultError, match="message_delay"):
+        FaultSettings(message_delay=-1)
+    with pytest.raises(FaultError, match="lost twice"):
+        FaultSettings(robot_loss=((1, 3.0), (1, 5.0)))
+
+
+# ------------------------------------------------------------------------------------- the radio
+def test_channel_delivers_messages_exactly_k_steps_late():
+    buf = MessageBuffer(3, np.array([[0, 1], [1, 2]]))
+    ch = MessageChannel(3, 0.0, 2, 1, np.random.default_rng(0))
+    idx, alive = np.arange(3), np.ones(3, bool)
+    for k in range(6):
+        t = 0.05 * k
+        p = np.full((3, 2), float(k))
+        ch.begin_step(buf.n_links)
+        ch.exchange(buf, idx, p, np.zeros((3, 2)), t, alive)
+        ch.handshake(buf, idx, p, np.zeros((3, 2)), t)
+        expect = max(0, k - 2)
+        np.testing.assert_allclose(buf.position, expect)
+        np.testing.assert_allclose(buf.stamp, 0.05 * expect)
+
+
+def test_channel_loss_rate_and_nesting():
+    """Each link is down with probability p per step; a higher p drops a superset (same draws)."""
+    edges = np.array([[i, j] for i in range(8) for j in range(i + 1, 8)])
+    delivered = {}
+    for p in (0.1, 0.3):
+        buf = MessageBuffer(8, edges)
+        ch = MessageChannel(8, p, 0, 1, np.random.default_rng(3))
+        got = []
+        for k in range(400):
+            ch.begin_step(buf.n_links)
+            got.append(ch._up.copy())
+        delivered[p] = np.array(got)
+        assert delivered[p].mean() == pytest.approx(1 - p, abs=0.01)
+    assert np.all(delivered[0.1] | ~delivered[0.3])       # up at 30 % loss => up at 10 %
+
+
+def test_dead_robot_sends_nothing():
+    buf = MessageBuffer(3, np.array([[0, 1], [1, 2]]))
+    ch = MessageChannel(3, 0.0, 0, 1, np.random.default_rng(0))
+    alive = np.array([True, False, True])
+    ch.exchange(buf, np.arange(3), np.ones((3, 2)), np.zeros((3, 2)), 0.0, np.ones(3, bool))
+    ch.exchange(buf, np.arange(3), np.full((3, 2), 2.0), np.zeros((3, 2)), 0.05, alive)
+    from_1 = buf.sender == 1
+    np.testing.assert_allclose(buf.position[from_1], 1.0)        # robot 1's last message before it died
+    np.testing.assert_allclose(buf.position[~from_1], 2.0)
+
+
+# ------------------------------------------------------------------------------------- detectors
+def test_detector_noise_and_dropout():
+    rng = np.random.default_rng(0)
+    counts = rng.poisson(400.0, 20000)
+    reading = Reading(counts, 0.01 * counts / 0.05, np.zeros(len(counts), bool))
+    det = DetectorFaults(0.1, 0.25, 0.01, 1e9, np.random.default_rng(1))
+    out, valid = det.corrupt(reading, np.ones(len(counts), bool), 0.05)
+    assert valid.mean() == pytest.approx(0.75, abs=0.01)
+    assert np.all(np.isnan(out.dose_rate[~valid])) and np.all(out.counts[~valid] == 0)
+    # relative noise 0.1 on ~400 counts: variance 400 + (0.1 * 400)^2 = 2000, five times Poisson's
+    assert out.counts[valid].var() == pytest.approx(400 + 40.0 ** 2, rel=0.1)
+    assert out.counts[valid].mean() == pytest.approx(400.0, rel=0.01)
+    dead = np.ones(len(counts), bool)
+    dead[:10] = False
+    _, v2 = DetectorFaults(0.0, 0.0, 0.01, 1e9, np.random.default_rng(1)).corrupt(reading, dead, 0.05)
+    assert not v2[:10].any() and v2[10:].all()
+
+
+# ------------------------------------------------------------------------------------- closed loop
+def test_zero_faults_reproduce_the_fault_free_run_exactly():
+    """Every fault hook active (a robot lost after the end) but nothing injected: bit for bit the same."""
+    base = _run(None, source=True)
+    hooked = _run(FaultSettings(robot_loss=((3, 1e6),), seed=11), source=True)
+    for name in ("positions", "velocities", "error_max", "counts", "dose_rate", "estimate_position",
+                 "estimate_strength", "clearance"):
+        np.testing.assert_array_equal(getattr(base, name), getattr(hooked, name), err_msg=name)
+    assert base.metrics == hooked.metrics
+    assert hooked.faults is not None and base.faults is None
+
+
+def test_error_grows_with_message_loss():
+    err = []
+    for p in (0.0, 0.3, 0.6):
+        r = _run(FaultSettings(message_loss=p, seed=2))
+        err.append(r.error_max[_moving(r)].mean())
+        if p > 0:
+            assert r.faults.delivery.mean() == pytest.approx(1 - p, abs=0.03)
+    assert err[0] < err[1] < err[2]
+
+
+def test_error_grows_with_message_delay():
+    err = []
+    for d in (0, 1, 3):
+        r = _run(FaultSettings(message_delay=d))
+        err.append(r.error_max[_moving(r)].mean())
+    assert err[0] < err[1] < err[2]
+
+
+def test_aligning_stale_messages_removes_the_amplified_lag():
+    """Unaligned, a one-step delay is amplified by the followers' coupling into a large steady lag."""
+    aligned = _run(FaultSettings(message_delay=1), path=STRAIGHT)
+    raw = _run(FaultSettings(message_delay=1), path=STRAIGHT, prediction_horizon=0.0)
+    cruise = (aligned.t > 16.0) & (aligned.t < aligned.reference_end_s - 3.0)
+    assert raw.error_max[cruise].mean() > 0.3
+    assert aligned.error_max[cruise].mean() < 0.1 * raw.error_max[cruise].mean()
+
+
+def test_dropout_removes_readings_not_dose():
+    r = _run(FaultSettings(detector_dropout=0.3, seed=4), source=True, path=STRAIGHT)
+    valid = r.faults.reading_valid
+    assert valid.mean() == pytest.approx(0.7, abs=0.02)
+    assert np.all(np.isnan(r.dose_rate[~valid])) and np.all(np.isfinite(r.dose_rate[valid]))
+    assert np.isfinite(r.metrics.peak_dose_rate) and r.metrics.peak_dose_rate > 0
+    # the estimator used only the readings that exist (per-robot exposure): the strength is not
+    # biased low by the dropout fraction
+    assert r.estimate_strength[-1] == pytest.approx(1e8, rel=0.15)
+
+
+# ------------------------------------------------------------------------------------- recovery
+@pytest.mark.parametrize("lost", [3, 6])
+def test_follower_loss_redesigns_a_verified_stress(lost):
+    fm = zhao_seven_agent()
+    rc = reconfigure(fm, np.arange(7), lost)
+    assert rc.failure is None and rc.promoted is None
+    assert lost not in rc.index and len(rc.index) == 6
+    assert set(rc.leaders) == {0, 1, 2}
+    new = rc.formation
+    # every removed edge touched the lost robot; without it 9 edges remain, one short of a stress
+    assert all(lost in e for e in rc.removed_edges) and len(rc.added_edges) >= 1
+    assert rc.verification.passed
+    om = rc.design.omega
+    np.testing.assert_allclose(om @ np.c_[new.r, np.ones(new.n)], 0.0, atol=1e-8)
+    assert np.linalg.eigvalsh(om[np.ix_(new.followers, new.followers)])[0] > 0
+    assert verify(new, om).passed
+
+
+def test_leader_loss_promotes_a_follower():
+    fm = zhao_seven_agent()
+    rc = reconfigure(fm, np.arange(7), 0)
+    assert rc.failure is None
+    assert rc.promoted is not None and rc.promoted in rc.leaders and 0 not in rc.leaders
+    assert len(rc.leaders) == 3
+    local = [int(np.flatnonzero(rc.index == i)[0]) for i in rc.leaders]
+    assert leaders_span_plane(rc.formation.r[local])
+    assert rc.verification.passed and rc.verification["leaders_span"].passed
+
+
+def test_recovery_fails_safely_with_too_few_robots():
+    fm = Formation(np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [1.0, 1.0]]),
+                   np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]), (0, 1, 2))
+    rc = reconfigure(fm, np.arange(4), 3)                 # only leaders left: no stress needed
+    assert rc.failure is None and rc.design is None and rc.formation.n == 3
+    rc2 = reconfigure(rc.formation, rc.index, 0)
+    assert rc2.failure is not None and "2 robots" in rc2.failure
+
+
+def test_barrier_keeps_off_a_disc_and_slides_round_it():
+    p = np.array([[0.0, 0.0]])
+    c = np.array([[1.0, 0.0]])
+    v, hit = avoid_discs(p, np.array([[1.0, 0.0]]), c, np.array([0.3]), 0.3, 0.1, 1.0, np.array([True]))
+    assert hit[0]
+    h = 1.0 - 0.7
+    assert v[0] @ np.array([1.0, 0.0]) <= h + 1e-12            # approach no faster than gain * h
+    assert abs(v[0, 1]) > 0.5                                   # the blocked speed turns sideways
+    far, hit = avoid_discs(p + [[-10.0, 0.0]], np.array([[1.0, 0.0]]), c, np.array([0.3]), 0.3, 0.1, 1.0,
+                           np.array([True]))
+    assert not hit[0] and np.array_equal(far, [[1.0, 0.0]])
+
+
+def test_lost_robot_stops_is_an_obstacle_and_the_team_goes_on():
+    """Robot 3 stops in front of robot 5 (same row of the shape): 5 must pass it; metrics count it."""
+    fs = FaultSettings(robot_loss=((3, 6.0),), detection_delay=0.5)
+    r = _run(fs, path=STRAIGHT)
+    log = r.faults
+    k = int(np.argmax(r.t >= 6.0))
+    kinds = [e["kind"] for e in log.events]
+    assert kinds == ["robot_lost", "loss_detected"]
+    det = log.events[1]
+    assert det["time_s"] == pytest.approx(6.5) and det["stress_verified"] and det["lost_robot"] == 3
+    np.testing.assert_array_equal(r.positions[k:, 3], np.broadcast_to(r.positions[k, 3], (len(r.t) - k, 2)))  # stopped dead
+    assert np.all(np.isnan(r.targets[k:, 3])) and not log.active[k:, 3].any()
+    c = np.array(log.lost_positions[3])
+    gap = np.linalg.norm(r.positions[k:, [0, 1, 2, 4, 5, 6]] - c, axis=-1).min() - 2 * r.formation.robot_radius
+    assert gap > 0                                               # nobody touched it...
+    assert r.metrics.min_robot_obstacle_clearance_m <= gap + 1e-12   # ...and the clearance counts it
+    assert gap < 0.5                                             # robot 5 did pass close by
+    assert r.metrics.reached_goal and r.metrics.collision_free
+
+
+def test_lost_leader_hands_over_to_a_promoted_follower_in_the_loop():
+    r = _run(FaultSettings(robot_loss=((0, 6.0),)), path=STRAIGHT)
+    det = next(e for e in r.faults.events if e["kind"] == "loss_detected")
+    assert det["promoted_follower"] is not None and 0 not in det["leaders"]
+    assert r.metrics.reached_goal and r.metrics.collision_free
+    moving = _moving(r) & (r.t > 12.0)
+    assert r.error_max[moving].max() < 0.3
+
+
+def test_summary_has_the_fault_block(tmp_path):
+    from formplan.report import summary
+
+    class _M:  # the parts of a MissionResult the summary reads
+        pass
+
+    r = _run(FaultSettings(message_loss=0.1, robot_loss=((6, 6.0),)), path=STRAIGHT)
+    m = _M()
+    m.scenario = type("S", (), {"name": "t"})()
+    m.plan, m.smoothing, m.stress, m.simulation, m.seed = None, {}, None, r, 0
+    m.timings, m.failure, m.baseline = {}, None, None
+    doc = summary(m)
+    f = doc["faults"]
+    assert f["settings"]["message_loss"] == 0.1
+    assert [e["kind"] for e in f["events"]] == ["robot_lost", "loss_detected"]
+    assert f["recovered"] is True and 0.85 < f["message_delivery_ratio"] < 0.95
+    import json
+
+    json.dumps(doc)
