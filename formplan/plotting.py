@@ -8,6 +8,8 @@ and writes one file; nothing is simulated or recomputed here (the heat map is th
 from __future__ import annotations
 
 import importlib.util
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -20,9 +22,17 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 
-__all__ = ["draw_world", "write_figures", "write_animation", "plot_comparison"]
+__all__ = ["draw_world", "write_figures", "write_animation", "plot_comparison", "plot_faults"]
 
 _DPI = 110
+
+
+@contextmanager
+def _quiet():
+    """Silence numpy's all-NaN warnings (a window where every reading is missing)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
 
 
 def draw_world(ax, world, color: str = "0.35") -> None:
@@ -48,6 +58,60 @@ def _dose_norm(dose: np.ndarray) -> LogNorm:
 def _edges(formation, p) -> np.ndarray:
     e = formation.edges
     return np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1)
+
+
+def _graph_at(sim, t: float) -> np.ndarray:
+    """``(m, 2)`` communication edges (original robot indices) in effect at time ``t`` [s].
+
+    After a robot loss is detected the graph is the recovery's (lost robot removed, edges added).
+    """
+    log = getattr(sim, "faults", None)
+    edges = sim.formation.edges
+    if log is None:
+        return edges
+    for e, rc in zip([e for e in log.events if e["kind"] == "loss_detected"], log.reconfigurations):
+        if e["time_s"] <= t and rc.formation is not None:
+            edges = rc.index[rc.formation.edges]
+    return edges
+
+
+def _fault_marks(ax, sim) -> None:
+    """Vertical lines at robot losses (red) and their detection / recovery (green) on a time axis."""
+    log = getattr(sim, "faults", None)
+    if log is None:
+        return
+    for e in log.events:
+        if e["kind"] == "robot_lost":
+            ax.axvline(e["time_s"], color="tab:red", lw=0.9, ls="--",
+                       label=f"robot {e['robot']} lost {e['time_s']:.1f} s")
+        elif e["kind"] == "loss_detected":
+            extra = f", robot {e['promoted_follower']} promoted" if e.get("promoted_follower") is not None else ""
+            ok = "re-designed, verified" if e.get("failure") is None else "recovery failed"
+            ax.axvline(e["time_s"], color="tab:green", lw=0.9, ls=":", label=f"{ok}{extra}")
+        elif e["kind"] == "safe_stop":
+            ax.axvline(e["time_s"], color="k", lw=1.2, label="safe stop")
+
+
+def _draw_lost(ax, sim, t: float | None = None) -> None:
+    """Lost robots as obstacles (grey discs with a red cross) from their loss on."""
+    log = getattr(sim, "faults", None)
+    if log is None:
+        return
+    times = {e["robot"]: e["time_s"] for e in log.events if e["kind"] == "robot_lost"}
+    for i, c in log.lost_positions.items():
+        if t is None or times[i] <= t:
+            ax.add_patch(Circle(c, sim.formation.robot_radius, fc="0.5", ec="tab:red", lw=1.0, zorder=7))
+            ax.plot(*c, marker="x", color="tab:red", ms=7, mew=1.5, zorder=8)
+
+
+def _moving_mean(x: np.ndarray, w: int) -> np.ndarray:
+    """Moving mean over ``w`` samples along axis 0, ignoring NaN (missing readings)."""
+    kern = np.ones(w)
+    ok = np.isfinite(x)
+    num = np.apply_along_axis(lambda c: np.convolve(c, kern, mode="same"), 0, np.where(ok, x, 0.0))
+    den = np.apply_along_axis(lambda c: np.convolve(c, kern, mode="same"), 0, ok.astype(float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.maximum(den, 1e-300), np.nan)
 
 
 def _save(fig, path: Path) -> Path:
@@ -104,11 +168,15 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
     lead = np.array(sim.formation.leaders)
     for k in idx:
         p = sim.positions[k]
-        ax.add_collection(LineCollection(_edges(sim.formation, p), colors="tab:cyan", lw=0.6, zorder=4))
+        e = _graph_at(sim, sim.t[k])
+        ax.add_collection(LineCollection(np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1), colors="tab:cyan", lw=0.6,
+                                         zorder=4))
         ax.scatter(p[:, 0], p[:, 1], s=10, c="tab:green", zorder=5)
         ax.scatter(p[lead, 0], p[lead, 1], s=14, c="tab:red", zorder=6)
-        ax.annotate(f"{sim.t[k]:.0f} s\n{sim.dose_rate[max(k - 20, 0):k + 1].mean(axis=0).max():.2g} µSv/h",
-                    p.max(axis=0), fontsize=6, color="w", zorder=7)
+        with np.errstate(invalid="ignore"), _quiet():
+            dmax = np.nanmax(np.nanmean(sim.dose_rate[max(k - 20, 0):k + 1], axis=0))
+        ax.annotate(f"{sim.t[k]:.0f} s\n{dmax:.2g} µSv/h", p.max(axis=0), fontsize=6, color="w", zorder=7)
+    _draw_lost(ax, sim)
     for s in sim.sources:
         ax.plot(*s, marker="*", color="yellow", ms=12, mec="k", zorder=8, label="source")
     if len(sim.estimate_t):
@@ -126,6 +194,7 @@ def plot_tracking_error(sim, path: Path) -> Path:
     tc = sim.metrics.convergence_time_s
     if tc is not None:
         ax.axvline(tc, color="k", ls=":", lw=0.8, label=f"converged {tc:.1f} s")
+    _fault_marks(ax, sim)
     ax.set_yscale("log"); ax.set_ylim(1e-3, None)
     ax.set_xlabel("t [s]"); ax.set_ylabel("tracking error [m]")
     ax.set_title(f"Fig. 8: tracking error ({'speed-limited MPC' if sim.settings.speed_limits else 'baseline'})")
@@ -150,10 +219,10 @@ def plot_dose(sim, path: Path) -> Path:
     """Each robot's dose rate over time (1 s moving mean of the per-step readings)."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
     w = max(1, int(round(1.0 / sim.settings.dt)))
-    kern = np.ones(w) / w
+    dose = _moving_mean(sim.dose_rate, w)
     for i in range(sim.n):
-        ax.plot(sim.t, np.convolve(sim.dose_rate[:, i], kern, mode="same"), lw=0.7,
-                label=f"robot {i}" if sim.n <= 10 else None)
+        ax.plot(sim.t, dose[:, i], lw=0.7, label=f"robot {i}" if sim.n <= 10 else None)
+    _fault_marks(ax, sim)
     ax.set_yscale("symlog", linthresh=0.01)
     ax.set_xlabel("t [s]"); ax.set_ylabel("dose rate [µSv/h]")
     ax.set_title("dose rate per robot (1 s mean)")
@@ -193,6 +262,30 @@ def plot_comparison(limited, baseline, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_faults(sim, path: Path) -> Path:
+    """The faults over time: message delivery, readings available, robots running, barrier activity."""
+    log = sim.faults
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    w = max(1, int(round(1.0 / sim.settings.dt)))
+    ax = axes[0]
+    ax.plot(sim.t, _moving_mean(log.delivery.astype(float)[:, None], w)[:, 0], lw=1,
+            label="neighbour messages delivered (1 s mean)")
+    act = log.active
+    avail = np.where(act.any(axis=1), (log.reading_valid & act).sum(axis=1) / np.maximum(act.sum(axis=1), 1), np.nan)
+    ax.plot(sim.t, _moving_mean(avail[:, None], w)[:, 0], lw=1, label="readings available (1 s mean)")
+    ax.set_ylim(-0.05, 1.05); ax.set_ylabel("fraction")
+    _fault_marks(ax, sim)
+    ax.legend(fontsize=7, loc="lower left"); ax.grid(alpha=0.3)
+    ax.set_title("faults injected and the team's state")
+    ax = axes[1]
+    ax.step(sim.t, act.sum(axis=1), where="post", lw=1, label="robots running")
+    ax.step(sim.t, log.avoiding, where="post", lw=1, label="robots steering round a lost robot")
+    _fault_marks(ax, sim)
+    ax.set_xlabel("t [s]"); ax.set_ylabel("robots")
+    ax.legend(fontsize=7, loc="center left"); ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
 def write_figures(mission, out_dir: Path) -> list[Path]:
     """Every PNG of the run directory that the mission's stages reached."""
     out_dir = Path(out_dir)
@@ -208,6 +301,8 @@ def write_figures(mission, out_dir: Path) -> list[Path]:
     files.append(plot_velocity(sim, 1, out_dir / "velocity_y.png"))
     files.append(plot_dose(sim, out_dir / "dose.png"))
     files.append(plot_source_estimate(sim, out_dir / "source_estimate.png"))
+    if getattr(sim, "faults", None) is not None:
+        files.append(plot_faults(sim, out_dir / "faults.png"))
     if mission.baseline is not None:
         a, b = (sim, mission.baseline) if sim.settings.speed_limits else (mission.baseline, sim)
         files.append(plot_comparison(a, b, out_dir / "speed_limit_comparison.png"))
@@ -238,20 +333,30 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
     edges = LineCollection([], colors="tab:cyan", lw=0.8, zorder=4)
     ax.add_collection(edges)
     tgt = ax.scatter([], [], s=25, facecolors="none", edgecolors="w", lw=0.8, zorder=5)
-    bots = ax.scatter([], [], s=18, c=[], cmap="viridis", norm=LogNorm(1e-2, max(sim.dose_rate.max(), 1e-1)), zorder=6)
+    bots = ax.scatter([], [], s=18, c=[], cmap="viridis", norm=LogNorm(1e-2, max(float(np.max(sim.dose_rate, initial=0.0, where=~np.isnan(sim.dose_rate))), 1e-1)), zorder=6)
     est, = ax.plot([], [], "x", color="cyan", ms=10, mew=2, zorder=9)
     txt = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", fontsize=8, color="k",
                   bbox=dict(fc="w", alpha=0.8, lw=0))
     w = max(1, int(round(1.0 / sim.settings.dt)))
 
+    log = getattr(sim, "faults", None)
+    lost_t = {e["robot"]: e["time_s"] for e in log.events if e["kind"] == "robot_lost"} if log is not None else {}
+    lost_mark, = ax.plot([], [], "X", color="tab:red", ms=9, mec="k", zorder=9)
+
     def draw(k):
         p = sim.positions[k]
-        edges.set_segments(_edges(sim.formation, p))
+        e = _graph_at(sim, sim.t[k])
+        edges.set_segments(np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1))
         tgt.set_offsets(sim.targets[k])
         bots.set_offsets(p)
-        d = sim.dose_rate[max(0, k - w):k + 1].mean(axis=0)
-        bots.set_array(np.maximum(d, 1e-2))
-        line = f"t = {sim.t[k]:6.1f} s   error {sim.error_max[k]:.2f} m   max dose {d.max():.3g} µSv/h"
+        with np.errstate(invalid="ignore"), _quiet():
+            d = np.nanmean(sim.dose_rate[max(0, k - w):k + 1], axis=0)
+        bots.set_array(np.maximum(np.nan_to_num(d, nan=1e-2), 1e-2))
+        gone = [i for i, ti in lost_t.items() if ti <= sim.t[k]]
+        lost_mark.set_data(p[gone, 0], p[gone, 1])
+        line = f"t = {sim.t[k]:6.1f} s   error {sim.error_max[k]:.2f} m   max dose {np.nanmax(d, initial=0.0):.3g} µSv/h"
+        if gone:
+            line += f"\nlost: robot {', '.join(map(str, gone))}"
         j = np.searchsorted(sim.estimate_t, sim.t[k], side="right") - 1
         if j >= 0:
             e = sim.estimate_position[j]
@@ -259,7 +364,7 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
             err = sim.estimate_error[j]
             line += f"\nsource estimate ({e[0]:.1f}, {e[1]:.1f})" + (f", error {err:.2f} m" if np.isfinite(err) else "")
         txt.set_text(line)
-        return edges, tgt, bots, est, txt
+        return edges, tgt, bots, est, txt, lost_mark
 
     anim = FuncAnimation(fig, draw, frames=idx, blit=False)
     files = [out_dir / "animation.gif"]
