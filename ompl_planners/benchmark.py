@@ -172,6 +172,11 @@ class BenchmarkRequest:
         Without it, the standard properties come from the first-solution solve.
     experiment:
         Experiment name in the log (no newline).
+    hang_grace:
+        In worker processes (``workers >= 1`` or Dask), a solve still running ``1.25 time_limit +
+        hang_grace`` seconds after it started is taken for hung (OMPL's ``Benchmark`` uses 1.25) and
+        its process is ended from a C-level watchdog (``faulthandler``, which needs no GIL: a
+        deadlock holding the GIL cannot block it); the run is then recorded as Crash. Positive.
     """
 
     time_limit: float = 10.0
@@ -181,9 +186,10 @@ class BenchmarkRequest:
     first_solution: bool = True
     anytime: bool = True
     experiment: str = "benchmark"
+    hang_grace: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("time_limit", "memory_limit"):
+        for name in ("time_limit", "memory_limit", "hang_grace"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise BenchmarkError(f"{name}: must be a positive number, got {v!r}")
@@ -568,6 +574,33 @@ class _MemoryWatch:
         self._thread.join()
 
 
+class _HangWatch:
+    """End this (worker) process when a solve runs past ``limit`` seconds.
+
+    Uses :func:`faulthandler.dump_traceback_later`, whose watchdog is a C thread: it fires even when
+    the solve deadlocked holding the GIL (PRM/PRM* with Python checkers and several goal states do,
+    see ``docs/benchmarking.md``). The traceback goes to stderr, the process exits, the executor
+    records the run as Crash. Does nothing unless ``armed``: never end the caller's own process.
+    """
+
+    def __init__(self, limit: float, armed: bool) -> None:
+        self.limit = limit
+        self.armed = armed
+
+    def __enter__(self) -> _HangWatch:
+        if self.armed:
+            import faulthandler
+
+            faulthandler.dump_traceback_later(self.limit, exit=True)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.armed:
+            import faulthandler
+
+            faulthandler.cancel_dump_traceback_later()
+
+
 def _snake(name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
@@ -699,7 +732,7 @@ class _Solve:
 
 
 def solve_once(problem: BenchmarkProblem, config: PlannerConfig, seed: int, request: BenchmarkRequest,
-               first_solution: bool, measure_path: bool = True) -> _Solve:
+               first_solution: bool, measure_path: bool = True, isolated: bool = False) -> _Solve:
     """One timed solve of ``config`` on a fresh ``problem`` (see the module docstring for the rules).
 
     Returns the measured properties (names of :data:`RUN_PROPERTIES`) and the crash message, if any.
@@ -723,7 +756,8 @@ def solve_once(problem: BenchmarkProblem, config: PlannerConfig, seed: int, requ
     ptc = ob.timedPlannerTerminationCondition(float(request.time_limit))
     t0 = time.perf_counter()
     if error is None:
-        with _MemoryWatch(ptc, request.memory_limit):
+        with _MemoryWatch(ptc, request.memory_limit), _HangWatch(1.25 * request.time_limit + request.hang_grace,
+                                                                 isolated):
             try:
                 status = _status_index(planner.solve(ptc))
             except Exception as exc:  # noqa: BLE001 -- recorded as status Crash, the campaign goes on
@@ -790,6 +824,9 @@ class RunTask:
         Run number and its seed.
     request:
         The limits and rules.
+    origin_pid:
+        Process id of the campaign's process. A run executing in another process (a worker) has a
+        process of its own to lose: a hung solve then ends it (``BenchmarkRequest.hang_grace``).
     """
 
     factory: ProblemFactory
@@ -798,6 +835,12 @@ class RunTask:
     run: int
     seed: int
     request: BenchmarkRequest
+    origin_pid: int = 0
+
+    @property
+    def isolated(self) -> bool:
+        """True when running in a process other than the campaign's (never end the campaign itself)."""
+        return self.origin_pid != 0 and os.getpid() != self.origin_pid
 
 
 def run_task(task: RunTask) -> RunRecord:
@@ -822,7 +865,8 @@ def _run_task(task: RunTask) -> RunRecord:
     first_crashed = False
     try:
         if req.first_solution:
-            first = solve_once(task.factory(), task.config, task.seed, req, True, measure_path=not req.anytime)
+            first = solve_once(task.factory(), task.config, task.seed, req, True, measure_path=not req.anytime,
+                               isolated=task.isolated)
             v = first.values
             found = bool(v["solved"]) and not v["approximate solution"]
             values["first solution found"] = found
@@ -836,7 +880,7 @@ def _run_task(task: RunTask) -> RunRecord:
             if not req.anytime:
                 values.update({k: x for k, x in v.items() if k in RUN_PROPERTIES})
         if req.anytime:
-            anytime = solve_once(task.factory(), task.config, task.seed, req, False)
+            anytime = solve_once(task.factory(), task.config, task.seed, req, False, isolated=task.isolated)
             values.update({k: x for k, x in anytime.values.items() if k in RUN_PROPERTIES})
             if anytime.error:
                 errors.append(f"anytime solve: {anytime.error}")
@@ -901,7 +945,7 @@ def _describe(factory: ProblemFactory, cfg: PlannerConfig) -> PlannerInfo:
 def make_tasks(factory: ProblemFactory, infos: Sequence[PlannerInfo], request: BenchmarkRequest) -> list[RunTask]:
     """All runs of a campaign, run-major (run 0 of every planner, then run 1, ...), so that slow
     drifts of the machine spread over all planners alike."""
-    return [RunTask(factory, info.config, i, r, task_seed(request.seed, info.name, r), request)
+    return [RunTask(factory, info.config, i, r, task_seed(request.seed, info.name, r), request, os.getpid())
             for r in range(request.runs) for i, info in enumerate(infos)]
 
 
@@ -942,7 +986,8 @@ def _processes(tasks: Sequence[RunTask], workers: int) -> Iterator[RunRecord]:
             except cf.process.BrokenProcessPool:
                 solo.shutdown(wait=False, cancel_futures=True)
                 solo = None
-                yield crash_record(t, "the worker process died during this run (twice)")
+                yield crash_record(t, "the worker process died during this run (twice): killed, or a hung solve "
+                                      "ended by the watchdog")
     finally:
         if solo is not None:
             solo.shutdown(wait=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sqlite3
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ from ompl import geometric as og
 
 from ompl_planners import alloc_state, install_checker, make_point_space
 from ompl_planners.benchmark import (RUN_PROPERTIES, BenchmarkError, BenchmarkProblem, BenchmarkRequest,
-                                     PlannerConfig, format_log, read_logs_into_database, run_benchmark,
+                                     PlannerConfig, format_log, make_tasks, read_logs_into_database, run_benchmark,
                                      status_descriptions, summarize, task_seed)
 from ompl_planners.spaces import SpaceMetric
 
@@ -26,15 +27,20 @@ class WallChecker:
 
     resolution = 0.05
 
-    def __init__(self, explode_after: int | None = None, die_in_worker: bool = False) -> None:
+    def __init__(self, explode_after: int | None = None, die_in_worker: bool = False,
+                 hang_in_worker: bool = False) -> None:
         self.explode_after = explode_after
         self.die_in_worker = die_in_worker
+        self.hang_in_worker = hang_in_worker
         self.calls = 0
 
     def _tick(self) -> None:
         self.calls += 1
-        if self.die_in_worker and multiprocessing.parent_process() is not None:
+        in_worker = multiprocessing.parent_process() is not None
+        if self.die_in_worker and in_worker:
             os._exit(3)  # a hard crash: no exception, the process is gone
+        if self.hang_in_worker and in_worker:
+            threading.Event().wait()  # a solve that never returns
         if self.explode_after is not None and self.calls > self.explode_after:
             raise RuntimeError("checker exploded")
 
@@ -70,6 +76,7 @@ class ToyFactory:
 
     explode_after: int | None = None
     die_in_worker: bool = False
+    hang_in_worker: bool = False
     tail: tuple[float, float] | None = None  # a state every exact solution is completed with
 
     def __call__(self) -> BenchmarkProblem:
@@ -77,7 +84,7 @@ class ToyFactory:
         metric = SpaceMetric(space)
         ss = og.SimpleSetup(space)
         si = ss.getSpaceInformation()
-        chk = WallChecker(self.explode_after, self.die_in_worker)
+        chk = WallChecker(self.explode_after, self.die_in_worker, self.hang_in_worker)
         svc, mv = install_checker(si, chk, None, metric)
         s, g = alloc_state(space, [1, 1], metric), alloc_state(space, [9, 1], metric)
         ss.setStartAndGoalStates(s, g, 0.2)
@@ -253,6 +260,15 @@ def test_a_run_that_kills_its_worker_process_is_recorded_as_crash():
     assert all("died" in r.error for r in res.records)
 
 
+def test_a_hung_solve_in_a_worker_is_ended_and_recorded_as_crash():
+    req = BenchmarkRequest(time_limit=0.2, runs=1, seed=1, anytime=False, hang_grace=0.5)
+    res = run_benchmark(ToyFactory(hang_in_worker=True), [PlannerConfig("rrtconnect")], req, workers=1)
+    assert [(r.run, r.status) for r in res.records] == [(0, "CRASH")]
+    assert "hung" in res.records[0].error
+    # the watchdog is never armed in the campaign's own process
+    assert not any(t.isolated for t in make_tasks(ToyFactory(), res.planners, req))
+
+
 def test_worker_processes_give_the_same_results_as_one_process():
     req = BenchmarkRequest(time_limit=1.0, runs=4, seed=5, anytime=False)
     cfg = [PlannerConfig("rrtconnect")]
@@ -283,7 +299,8 @@ def test_parameter_overrides_reach_the_planner(tmp_path):
 
 @pytest.mark.parametrize("kwargs, field", [({"time_limit": 0}, "time_limit"), ({"runs": 0}, "runs"),
                                            ({"memory_limit": -1}, "memory_limit"), ({"seed": -1}, "seed"),
-                                           ({"first_solution": False, "anytime": False}, "first_solution")])
+                                           ({"first_solution": False, "anytime": False}, "first_solution"),
+                                           ({"hang_grace": 0}, "hang_grace")])
 def test_request_validation_names_the_field(kwargs, field):
     with pytest.raises(BenchmarkError, match=field):
         BenchmarkRequest(**kwargs)
