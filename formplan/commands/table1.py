@@ -166,9 +166,11 @@ def _verdict(rows: list[dict], trends: dict, ps: list[float]) -> list[str]:
         agree = [s for s in tr["steps"] if s["agrees"]]
         sig_dis = [s for s in tr["steps"] if s["agrees"] is False and s["significant"]]
         pmin = ps[tr["argmin_ours"]]
+        n_sig = sum(1 for s in tr["steps"] if s["significant"])
         head = (f"{what}: the paper's minimum is at p=0.3, ours at p={pmin:.1f} "
                 f"({'matches' if tr['argmin_ours'] == tr['argmin_paper'] else 'does not match'}); "
-                f"{len(agree)} of {len(tr['steps'])} steps move the paper's way")
+                f"{len(agree)} of {len(tr['steps'])} steps move the paper's way, {n_sig} of our steps "
+                "exceed twice their standard error")
         if sig_dis:
             head += "; against the paper, significantly: " + ", ".join(
                 f"{ps[s['from']]:.1f}->{ps[s['from'] + 1]:.1f} ({s['ours']})" for s in sig_dis)
