@@ -22,7 +22,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 
-__all__ = ["draw_world", "write_figures", "write_animation", "plot_comparison", "plot_faults"]
+__all__ = ["draw_world", "write_figures", "write_animation", "animation", "plot_comparison", "plot_faults",
+           "plot_path", "plot_trajectory", "plot_tracking_error", "plot_velocity", "plot_dose", "plot_source_estimate"]
 
 _DPI = 110
 
@@ -309,15 +310,15 @@ def write_figures(mission, out_dir: Path) -> list[Path]:
     return files
 
 
-def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> list[Path]:
-    """``animation.gif`` (and ``animation.mp4`` when imageio-ffmpeg is importable).
+def animation(sim, frames: int = 100, fps: int = 12, figsize: tuple[float, float] = (6, 6)):
+    """The run as a :class:`matplotlib.animation.FuncAnimation` (for ``to_jshtml()`` in a notebook).
 
-    Shows robots, graph edges, the target formation, the path, live dose readings and the current
-    source estimate; ``frames`` subsamples the run evenly to keep the writer inside the time budget.
+    Shows robots, graph edges (the graph in effect: after a robot loss the recovered one), the target
+    formation, the path, lost robots, live dose readings and the current source estimate; ``frames``
+    subsamples the run evenly. Returns ``(fig, anim)``; close ``fig`` when done.
     """
-    out_dir = Path(out_dir)
     idx = np.unique(np.linspace(0, len(sim.t) - 1, max(2, frames)).astype(int))
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=figsize)
     xs, ys, dose = sim.dose_map
     ax.imshow(dose, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="nearest",
               norm=_dose_norm(dose), cmap="inferno", alpha=0.45, zorder=0)
@@ -366,7 +367,14 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
         txt.set_text(line)
         return edges, tgt, bots, est, txt, lost_mark
 
-    anim = FuncAnimation(fig, draw, frames=idx, blit=False)
+    anim = FuncAnimation(fig, draw, frames=idx, blit=False, interval=1000.0 / fps)
+    return fig, anim
+
+
+def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> list[Path]:
+    """``animation.gif`` (and ``animation.mp4`` when imageio-ffmpeg is importable), see :func:`animation`."""
+    out_dir = Path(out_dir)
+    fig, anim = animation(sim, frames, fps)
     files = [out_dir / "animation.gif"]
     anim.save(files[0], writer=PillowWriter(fps=fps), dpi=70)
     if importlib.util.find_spec("imageio_ffmpeg") is not None:
