@@ -266,3 +266,50 @@ def test_summary_has_the_fault_block(tmp_path):
     import json
 
     json.dumps(doc)
+
+
+MINI_FAULTY = """
+name: mini-faulty
+map:
+  bounds: [[0, 34], [0, 34]]
+  obstacles:
+    - {type: box, name: block, center: [17, 13], size: [6, 4]}
+    - {type: circle, name: tank, center: [27, 27], radius: 0.5}
+formation:
+  r: [[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]]
+  edges: [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [2, 4], [2, 5], [3, 4], [3, 5], [1, 6], [4, 6], [5, 6]]
+  leaders: [0, 1, 2]
+  robot_radius: 0.3
+  initial_positions: [[6, 6], [3.5, 4.5], [7.5, 3.5], [2, 3.5], [7, 2], [1, 2], [6, 1]]
+mission:
+  start: {position: [6, 6], heading: 0.0, scale: 1.0}
+  goal: {position: [27, 27], heading: 0.7853981633974483, scale: 1.0}
+planner: {name: rrtconnect, time_limit: 3, seed: 1}
+radiation:
+  sources: [{position: [27, 27], strength: 1.0e+8}]
+faults:
+  message_loss: 0.05
+  detector_dropout: 0.05
+  robot_loss: [{robot: 6, time: 15.0}]
+  seed: 2
+"""
+
+
+def test_formplan_run_injects_the_scenarios_faults(tmp_path, capsys):
+    import json
+
+    from formplan.cli import main
+
+    sc = tmp_path / "mini-faulty.yaml"
+    sc.write_text(MINI_FAULTY)
+    out = tmp_path / "run"
+    code = main(["run", str(sc), "--out", str(out), "--no-animation", "--quiet"])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    doc = json.loads((out / "summary.json").read_text())
+    f = doc["faults"]
+    assert f["settings"]["robot_loss"] == [{"robot": 6, "time_s": 15.0}] and f["recovered"]
+    det = next(e for e in f["events"] if e["kind"] == "loss_detected")
+    assert det["stress_verified"] and 6 not in det["remaining_robots"]
+    assert (out / "faults.png").exists()
+    assert "robot 6 lost at 15.0 s" in printed and "recovery at 15.5 s" in printed

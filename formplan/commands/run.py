@@ -1,8 +1,10 @@
 """``formplan run [SCENARIO] [--out DIR] [--seed N] [--no-animation] [--compare-speed-limits] [--planner NAME]``.
 
-Plan -> smooth -> time -> stress -> simulate -> report, with a progress bar. Exit codes: 0 the
-formation reached the goal without collision; 1 it did not (or no path was found; the partial
-outputs are kept); 2 bad input.
+Plan -> smooth -> time -> stress -> simulate -> report, with a progress bar. The scenario's
+``faults:`` section is injected (see :mod:`formplan.faults`); its events and recoveries are printed
+and written to ``summary.json`` (``faults``) and ``faults.png``. Exit codes: 0 the formation reached
+the goal without collision; 1 it did not (or no path was found, or the team stopped safely after a
+loss it could not recover from; the partial outputs are kept); 2 bad input.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from pathlib import Path
 from formplan.errors import FormplanError
 
 OUTPUTS = ("summary.json", "path.png", "trajectory.png", "tracking_error.png", "velocity_x.png", "velocity_y.png",
-           "dose.png", "source_estimate.png", "animation.gif", "animation.mp4", "speed_limit_comparison.png")
+           "dose.png", "source_estimate.png", "animation.gif", "animation.mp4", "speed_limit_comparison.png",
+           "faults.png")
 
 
 class OutputExistsError(FormplanError):
@@ -122,6 +125,20 @@ def run(args: argparse.Namespace) -> int:
         if est:
             print(f"source estimate ({est['x']:.2f}, {est['y']:.2f}), strength {est['strength']:.3g} Bq"
                   + (f", error {est['error_m']:.3f} m" if est["error_m"] is not None else ""))
+        log = sim.faults
+        if log is not None:
+            for e in log.events:
+                if e["kind"] == "robot_lost":
+                    print(f"fault: robot {e['robot']} lost at {e['time_s']:.1f} s at ({e['position'][0]:.1f}, {e['position'][1]:.1f})")
+                elif e["kind"] == "loss_detected" and e["failure"] is None:
+                    print(f"recovery at {e['time_s']:.1f} s: leaders {e['leaders']}"
+                          + (f" (robot {e['promoted_follower']} promoted)" if e["promoted_follower"] is not None else "")
+                          + f", edges +{e['added_edges']} -{e['removed_edges']}, stress margin {e['stress_margin']:.3f}, "
+                          f"verified {e['stress_verified']}")
+            s = log.summary()
+            if "message_delivery_ratio" in s:
+                print(f"faults: {s['message_delivery_ratio']:.1%} of neighbour messages delivered, "
+                      f"{s.get('reading_availability', 1.0):.1%} of readings available")
         if mission.baseline is not None:
             from formplan.report import comparison
 
