@@ -68,13 +68,18 @@ def run_one(job: tuple[str, dict, np.ndarray]) -> dict:
     from formplan.report import motion_error_max
     from formplan.scenario import load_scenario
 
+    from formplan.simulate import SimulationSettings
+
     label, kw, smoothed = job
+    kw = dict(kw)
+    sim_kw = kw.pop("simulation", {})
     sc = load_scenario("paper-plant")
     t0 = time.perf_counter()
-    m = run_mission(sc, smoothed=smoothed, faults=FaultSettings(**kw) if kw else False)
+    st = SimulationSettings.from_scenario(sc, seed=sc.planner.seed, **sim_kw)
+    m = run_mission(sc, smoothed=smoothed, settings=st, faults=FaultSettings(**kw) if kw else False)
     sim = m.simulation
     mm = sim.metrics
-    row = {"setting": label, "faults": kw, "reached_goal": mm.reached_goal, "collision_free": mm.collision_free,
+    row = {"setting": label, "faults": dict(job[1]), "reached_goal": mm.reached_goal, "collision_free": mm.collision_free,
            "min_clearance_m": mm.min_robot_obstacle_clearance_m, "min_robot_distance_m": mm.min_robot_robot_distance_m,
            "post_convergence_error_m": mm.tracking_error_max_after_convergence_m,
            "in_motion_peak_m": motion_error_max(sim), "failure": m.failure, "wall_s": time.perf_counter() - t0}
@@ -101,6 +106,9 @@ def jobs(smoothed: np.ndarray, loss_time: float, seeds: int) -> list[tuple[str, 
         for d in DELAYS:
             out.append((f"delay {d} steps" + (f" seed {seed}" if seeds > 1 else ""),
                         {"message_delay": d, "seed": seed}, smoothed))
+    for d in (1, 2):   # the followers' stale-message alignment off: what it buys
+        out.append((f"delay {d} steps, unaligned", {"message_delay": d, "simulation": {"prediction_horizon": 0.0}},
+                    smoothed))
     for r in range(7):
         out.append((f"robot {r} lost at {loss_time:g} s", {"robot_loss": ((r, loss_time),)}, smoothed))
     return out
@@ -109,6 +117,8 @@ def jobs(smoothed: np.ndarray, loss_time: float, seeds: int) -> list[tuple[str, 
 def target(row: dict, leaders: tuple[int, ...]) -> bool | None:
     """Does the row fall under the issue's target, and if so did it meet it? (None: not a target row)."""
     f = row["faults"]
+    if "simulation" in f:      # a diagnostic row with a non-default follower setting
+        return None
     under = (not f or (f.get("message_loss", 0) <= 0.10 and "message_delay" not in f and "robot_loss" not in f)
              or (f.get("message_delay", 0) <= 2 and "message_delay" in f)
              or ("robot_loss" in f and f["robot_loss"][0][0] not in leaders))

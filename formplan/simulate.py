@@ -39,6 +39,16 @@ Modelling choices (measured on paper-plant; see the settings' docstrings)
   :meth:`SphericalRobots.step`.
 * Motor rates are computed at the attitude half a step ahead (zero-order-hold heading drift).
 
+Faults (issue 8, :mod:`formplan.faults`)
+-----------------------------------------
+With a :class:`formplan.faults.FaultSettings` (the scenario's ``faults:`` section) the same loop runs
+with four hooks: robot-loss events and their detection at the top of the step (recovery re-plans the
+structure: graph, leaders, verified stress, follower law, MPC leader set), the neighbour messages
+through a lossy, delayed :class:`~formplan.faults.MessageChannel`, a barrier filter that stops dead
+robots and steers the others round them, and corrupted or missing detector readings fed to the
+estimator with per-robot exposure. Followers align a stale message with their own position at its
+stamp (:meth:`NeighbourFollowers._aligned`). Without faults the loop is the fault-free loop, bit for bit.
+
 Metrics (DESIGN.md, one definition everywhere)
 ----------------------------------------------
 tracking error ``max_i |p_i - p*_i|`` (and the RMS over robots) against the timed reference; the
