@@ -1083,9 +1083,9 @@ class PlannerSummary:
     success_rate:
         ``exact / runs``.
     ttfs, cost, clearance, time, smoothed_length, iterations:
-        ``(median, q25, q75)`` of time to first solution [s], best cost, min formation clearance [m],
-        solve time [s], smoothed length and iterations, over the runs that have the value
-        (``nan`` when none has).
+        ``(median, q25, q75)`` of time to first solution [s], best cost, min formation clearance [m]
+        (of exact solutions), solve time [s], smoothed length and iterations, over the runs that
+        have the value (``nan`` when none has).
     """
 
     name: str
@@ -1120,11 +1120,12 @@ def summarize(result: BenchmarkResult) -> list[PlannerSummary]:
         crashes = sum(1 for r in runs if r.status == "CRASH")
         ff = sum(1 for r in runs if r.values.get("first solution found")) if result.request.first_solution else None
         cost = result.column(i, "best cost")
+        clearance = np.where(np.isfinite(cost), result.column(i, "min formation clearance"), np.nan)  # exact paths
         out.append(PlannerSummary(
             name=info.name, runs=len(runs), exact=exact, crashes=crashes, first_found=ff,
             success_rate=exact / len(runs) if runs else math.nan,
             ttfs=_quartiles(result.column(i, "time to first solution")), cost=_quartiles(cost),
-            clearance=_quartiles(result.column(i, "min formation clearance")),
+            clearance=_quartiles(clearance),
             time=_quartiles(result.column(i, "time")),
             smoothed_length=_quartiles(result.column(i, "smoothed length")),
             iterations=_quartiles(result.column(i, "iterations"))))

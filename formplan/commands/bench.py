@@ -24,6 +24,8 @@ DEFAULT_PLANNERS = "apfrrtstar,rrtstar,informedrrtstar,rrtconnect,bitstar,prmsta
 PLOTS = (("time.png", "time to first solution", "time to first solution [s]"),
          ("cost.png", "best cost", "final solution cost (path length) [m-equiv.]"),
          ("clearance.png", "min formation clearance", "min formation clearance along the path [m]"))
+#: Plotted over the runs with an exact solution only (an approximate path's clearance says little).
+EXACT_ONLY = ("min formation clearance",)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -263,6 +265,8 @@ def _boxplot(result: Any, prop: str, label: str, path: Path) -> None:
 
     names = [p.name for p in result.planners]
     data = [result.column(i, prop) for i in range(len(names))]
+    if prop in EXACT_ONLY:
+        data = [np.where(np.isfinite(result.column(i, "best cost")), d, np.nan) for i, d in enumerate(data)]
     data = [d[np.isfinite(d)] for d in data]
     fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(names) + 1.5), 4.0))
     shown = [d if len(d) else np.array([np.nan]) for d in data]
