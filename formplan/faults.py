@@ -59,6 +59,8 @@ __all__ = [
     "sub_formation",
     "avoid_discs",
     "barrier",
+    "carry_over",
+    "FaultLog",
 ]
 
 
@@ -96,7 +98,7 @@ class FaultSettings:
     detector_dropout:
         Probability that a robot's reading of a step is missing, in ``[0, 1)``.
     robot_loss:
-        The loss events, any order.
+        The loss events (:class:`RobotLoss` or ``(robot, time)`` pairs), any order; kept sorted by time.
     seed:
         Seed of the fault generators (separate from the detectors' Poisson counts).
     detection_delay:
@@ -106,6 +108,9 @@ class FaultSettings:
         ``gain`` [1/s] of the barrier filter around lost robots (:func:`avoid_discs`).
     avoid_margin:
         Clearance kept from a lost robot's sphere beyond contact [m].
+    recovery_margin:
+        Normalised stress margin a recovery adds edges to reach (see :func:`reconfigure`; paper-plant's
+        fault-free design has 0.37).
     """
 
     message_loss: float = 0.0
@@ -117,6 +122,7 @@ class FaultSettings:
     detection_delay: float = 0.5
     avoid_gain: float = 1.0
     avoid_margin: float = 0.1
+    recovery_margin: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("message_loss", "detector_dropout"):
@@ -125,7 +131,7 @@ class FaultSettings:
                 raise FaultError(f"faults.{name}: must be a probability in [0, 1), got {v!r}")
         if not (isinstance(self.message_delay, (int, np.integer)) and self.message_delay >= 0):
             raise FaultError(f"faults.message_delay: must be an integer number of steps >= 0, got {self.message_delay!r}")
-        for name in ("detector_noise", "detection_delay", "avoid_margin"):
+        for name in ("detector_noise", "detection_delay", "avoid_margin", "recovery_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise FaultError(f"faults.{name}: must be a finite number >= 0, got {v!r}")
@@ -173,7 +179,8 @@ class FaultSettings:
                 "detector_noise": self.detector_noise, "detector_dropout": self.detector_dropout,
                 "robot_loss": [{"robot": x.robot, "time_s": x.time} for x in self.robot_loss],
                 "seed": self.seed, "detection_delay_s": self.detection_delay,
-                "avoid_gain_per_s": self.avoid_gain, "avoid_margin_m": self.avoid_margin}
+                "avoid_gain_per_s": self.avoid_gain, "avoid_margin_m": self.avoid_margin,
+                "recovery_margin": self.recovery_margin}
 
 
 # ------------------------------------------------------------------------------------- messages
@@ -548,21 +555,42 @@ class Reconfiguration:
                 "recovery_wall_time_s": self.wall_time_s, "failure": self.failure}
 
 
-def _design_with_repair(fm: Formation):
-    """Design a stress for ``fm``; when none exists, add the suggested edges and design again."""
+def _with_edges(fm: Formation, extra) -> Formation:
+    return Formation(fm.r, np.vstack([fm.edges, np.asarray(extra, np.int64).reshape(-1, 2)]), fm.leaders,
+                     fm.robot_radius)
+
+
+def _design_with_repair(fm: Formation, min_margin: float = 0.0):
+    """Design a stress for ``fm``; when none exists, add the suggested edges and design again.
+
+    A design whose normalised margin is below ``min_margin`` gets the further edges
+    :func:`~formplan.stress.suggest_edges` proposes to reach it (kept as is if none reach it).
+    """
     from formplan.stress import StressInfeasibleError, design_stress, suggest_edges
 
+    extra: list = []
     try:
-        return fm, design_stress(fm, suggest=True), []
+        design = design_stress(fm, suggest=True)
     except StressInfeasibleError as exc:
         extra = list(exc.suggested_edges or [])
+        design = None
     except FormationError:          # e.g. a disconnected graph: no self-stress to start from
-        extra = []
-    if not extra:
-        extra = suggest_edges(fm)
-    fixed = Formation(fm.r, np.vstack([fm.edges, np.asarray(extra, np.int64).reshape(-1, 2)]), fm.leaders,
-                      fm.robot_radius)
-    return fixed, design_stress(fixed), [tuple(int(x) for x in e) for e in extra]
+        design = None
+    if design is None:
+        if not extra:
+            extra = suggest_edges(fm)
+        fm = _with_edges(fm, extra)
+        design = design_stress(fm)
+    if design.margin < min_margin:
+        try:
+            more = suggest_edges(fm, min_margin=min_margin)
+        except StressInfeasibleError:
+            more = []
+        if more:
+            fm = _with_edges(fm, more)
+            design = design_stress(fm)
+            extra = list(extra) + list(more)
+    return fm, design, [tuple(int(x) for x in e) for e in extra]
 
 
 def _promotion_candidates(fm_r: np.ndarray, leaders: list[int], followers: list[int], keep: int = 4) -> list[int]:
@@ -577,7 +605,7 @@ def _promotion_candidates(fm_r: np.ndarray, leaders: list[int], followers: list[
     return [f for _, f in sorted(scored)[:keep]]
 
 
-def reconfigure(formation: Formation, index: np.ndarray, lost: int) -> Reconfiguration:
+def reconfigure(formation: Formation, index: np.ndarray, lost: int, min_margin: float = 0.3) -> Reconfiguration:
     """Re-plan the team's structure after robot ``lost`` (an original index) stopped.
 
     Parameters
@@ -588,6 +616,10 @@ def reconfigure(formation: Formation, index: np.ndarray, lost: int) -> Reconfigu
         ``(k,)`` original indices of the current team.
     lost:
         Original index of the lost robot (must be in ``index``).
+    min_margin:
+        Normalised stress margin the recovery adds edges to reach (:func:`formplan.stress.suggest_edges`
+        with ``min_margin``). Just-feasible repairs are soft: losing paper-plant's robot 6 left a margin
+        of 0.089 and a follower touched a wall in the passage (measured); one more edge gives 0.38.
 
     Returns
     -------
@@ -600,7 +632,8 @@ def reconfigure(formation: Formation, index: np.ndarray, lost: int) -> Reconfigu
     -----
     A lost leader is replaced by the follower whose promotion gives the largest stress margin among
     the (up to four) best-conditioned leader triangles; the stress is re-designed by
-    :func:`formplan.stress.design_stress` and re-checked with :func:`formplan.stress.verify`.
+    :func:`formplan.stress.design_stress` (edges added when none exists or its margin is below
+    ``min_margin``) and re-checked with :func:`formplan.stress.verify`.
     """
     from formplan.stress import verify
 
@@ -639,7 +672,7 @@ def reconfigure(formation: Formation, index: np.ndarray, lost: int) -> Reconfigu
             if fm.n - len(lead) == 0:           # only leaders left: no stress needed, MPC drives everyone
                 option = (np.inf, fm, None, [], c)
             else:
-                fm2, design, extra = _design_with_repair(fm)
+                fm2, design, extra = _design_with_repair(fm, min_margin)
                 option = (float(design.margin), fm2, design, extra, c)
         except FormplanError as exc:
             reasons.append(f"{'no promotion' if c is None else f'promoting robot {int(new_index[c])}'}: {exc}")

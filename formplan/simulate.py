@@ -849,7 +849,7 @@ class _FaultStage:
         from formplan.faults import carry_over, reconfigure
 
         sim = self.sim
-        rc = reconfigure(self.team, self.index, robot)
+        rc = reconfigure(self.team, self.index, robot, self.settings.recovery_margin)
         self.log.reconfigurations.append(rc)
         self.log.events.append({"time_s": t, "kind": "loss_detected", "robot": robot, **rc.as_dict()})
         if rc.failure is not None:

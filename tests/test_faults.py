@@ -185,6 +185,16 @@ def test_follower_loss_redesigns_a_verified_stress(lost):
     assert verify(new, om).passed
 
 
+def test_recovery_stiffens_a_soft_repair():
+    """Losing robot 6 leaves a just-feasible repair with margin ~0.09; the recovery adds edges to 0.3."""
+    fm = zhao_seven_agent()
+    soft = reconfigure(fm, np.arange(7), 6, min_margin=0.0)
+    firm = reconfigure(fm, np.arange(7), 6, min_margin=0.3)
+    assert soft.design.margin < 0.15
+    assert firm.design.margin >= 0.3 and len(firm.added_edges) > len(soft.added_edges)
+    assert firm.verification.passed
+
+
 def test_leader_loss_promotes_a_follower():
     fm = zhao_seven_agent()
     rc = reconfigure(fm, np.arange(7), 0)
