@@ -15,7 +15,7 @@ Target (issue 8): reaches the goal with no collision for message loss <= 10 %, d
 the loss of any one follower.
 
 Run: ``.venv/bin/python benchmarks/bench_faults.py [--planner rrtconnect] [--path WAYPOINTS.npy]
-[--loss-time 60] [--seeds 1] [--workers 2] [--json out.json]``. APF-RRT* (the scenario's planner) did
+[--loss-times 45,140] [--seeds 1] [--workers 2] [--json out.json]``. APF-RRT* (the scenario's planner) did
 not solve paper-plant within its time limit when this was written, so RRTConnect is the default.
 """
 
@@ -97,7 +97,7 @@ def run_one(job: tuple[str, dict, np.ndarray]) -> dict:
     return row
 
 
-def jobs(smoothed: np.ndarray, loss_time: float, seeds: int) -> list[tuple[str, dict, np.ndarray]]:
+def jobs(smoothed: np.ndarray, loss_times: list[float], seeds: int) -> list[tuple[str, dict, np.ndarray]]:
     out = [("fault-free", {}, smoothed)]
     for seed in range(seeds):
         for p in LOSSES:
@@ -109,8 +109,9 @@ def jobs(smoothed: np.ndarray, loss_time: float, seeds: int) -> list[tuple[str, 
     for d in (1, 2):   # the followers' stale-message alignment off: what it buys
         out.append((f"delay {d} steps, unaligned", {"message_delay": d, "simulation": {"prediction_horizon": 0.0}},
                     smoothed))
-    for r in range(7):
-        out.append((f"robot {r} lost at {loss_time:g} s", {"robot_loss": ((r, loss_time),)}, smoothed))
+    for loss_time in loss_times:
+        for r in range(7):
+            out.append((f"robot {r} lost at {loss_time:g} s", {"robot_loss": ((r, loss_time),)}, smoothed))
     return out
 
 
@@ -134,7 +135,9 @@ def main() -> int:
     ap.add_argument("--planner", default="rrtconnect", help="planner for the one plan (default rrtconnect)")
     ap.add_argument("--plan-time", type=float, default=None, help="planner time limit [s]")
     ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) instead of planning")
-    ap.add_argument("--loss-time", type=float, default=60.0, help="time of the single-robot losses [s]")
+    ap.add_argument("--loss-times", default="45,140",
+                    help="comma-separated times of the single-robot losses [s] (default 45,140: on the straight "
+                         "eastward leg, where robots behind the lost one must pass it, and at the wall's gap)")
     ap.add_argument("--seeds", type=int, default=1, help="fault seeds per message-fault setting")
     ap.add_argument("--workers", type=int, default=2, help="worker processes")
     ap.add_argument("--json", help="write the rows here")
@@ -145,7 +148,7 @@ def main() -> int:
     t0 = time.perf_counter()
     smoothed, plan_info = plan_once(args.planner, args.path, args.plan_time)
     print(f"path: {plan_info}", flush=True)
-    work = jobs(smoothed, args.loss_time, args.seeds)
+    work = jobs(smoothed, [float(x) for x in args.loss_times.split(",")], args.seeds)
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         rows = list(pool.map(run_one, work))
     head = (f"{'setting':28s} {'goal':>5s} {'no coll':>7s} {'clear m':>8s} {'rr m':>6s} {'post-conv m':>11s} "
