@@ -76,6 +76,17 @@ def _graph_at(sim, t: float) -> np.ndarray:
     return edges
 
 
+def _leaders_at(sim, t: float) -> np.ndarray:
+    """Leader indices (original) in effect at time ``t`` [s] (a promoted follower leads after recovery)."""
+    log = getattr(sim, "faults", None)
+    lead = np.array(sim.formation.leaders)
+    if log is not None:
+        for e in log.events:
+            if e["kind"] == "loss_detected" and e["time_s"] <= t and e.get("failure") is None:
+                lead = np.array(e["leaders"])
+    return lead
+
+
 def _fault_marks(ax, sim) -> None:
     """Vertical lines at robot losses (red) and their detection / recovery (green) on a time axis."""
     log = getattr(sim, "faults", None)
@@ -161,7 +172,12 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
                    norm=_dose_norm(dose), cmap="inferno", alpha=0.55, zorder=0)
     fig.colorbar(im, ax=ax, label="expected dose rate [µSv/h]", shrink=0.8)
     draw_world(ax, sim.world)
-    c = sim.positions.mean(axis=1)
+    log = getattr(sim, "faults", None)
+    if log is not None:                       # the running robots' centroid (a lost robot stays behind)
+        a = log.active[..., None]
+        c = (sim.positions * a).sum(axis=1) / np.maximum(a.sum(axis=1), 1)
+    else:
+        c = sim.positions.mean(axis=1)
     if len(sim.path):
         ax.plot(sim.path[:, 0], sim.path[:, 1], "--", color="tab:blue", lw=0.8, label="path", zorder=3)
     ax.plot(c[:, 0], c[:, 1], "-", color="w", lw=1.0, label="formation centroid", zorder=3)
@@ -172,6 +188,7 @@ def plot_trajectory(sim, path: Path, snapshots: int = 9) -> Path:
         e = _graph_at(sim, sim.t[k])
         ax.add_collection(LineCollection(np.stack([p[e[:, 0]], p[e[:, 1]]], axis=1), colors="tab:cyan", lw=0.6,
                                          zorder=4))
+        lead = _leaders_at(sim, sim.t[k])
         ax.scatter(p[:, 0], p[:, 1], s=10, c="tab:green", zorder=5)
         ax.scatter(p[lead, 0], p[lead, 1], s=14, c="tab:red", zorder=6)
         with np.errstate(invalid="ignore"), _quiet():
