@@ -109,6 +109,9 @@ def jobs(smoothed: np.ndarray, loss_times: list[float], seeds: int) -> list[tupl
     for d in (1, 2):   # the followers' stale-message alignment off: what it buys
         out.append((f"delay {d} steps, unaligned", {"message_delay": d, "simulation": {"prediction_horizon": 0.0}},
                     smoothed))
+    for d in (1, 2):   # a degraded mode: the reference timed at 40 % of v_max instead of 80 %
+        out.append((f"delay {d} steps, 40 % speed", {"message_delay": d, "simulation": {"reference_speed": 0.4}},
+                    smoothed))
     for loss_time in loss_times:
         for r in range(7):
             out.append((f"robot {r} lost at {loss_time:g} s", {"robot_loss": ((r, loss_time),)}, smoothed))
