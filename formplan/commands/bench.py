@@ -178,7 +178,7 @@ def _dask_client(address: str, workers: int) -> tuple[Any, Any]:
         raise BenchmarkInputError("--dask needs Dask distributed: pip install 'formplan[cluster]'") from None
     if address == "local":
         cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None)
+                               host="127.0.0.1", dashboard_address=":0")
         return Client(cluster), cluster
     try:
         return Client(address, timeout="20s"), None
