@@ -148,7 +148,7 @@ class FaultSettings:
     def from_spec(cls, spec: Any, **overrides: Any) -> "FaultSettings":
         """From a :class:`formplan.scenario.FaultsSpec` (the scenario's ``faults``), with overrides."""
         kw = {k: getattr(spec, k) for k in ("message_loss", "message_delay", "detector_noise", "detector_dropout",
-                                            "seed")}
+                                            "seed", "detection_delay", "recovery_margin")}
         kw["robot_loss"] = tuple(RobotLoss(int(x.robot), float(x.time)) for x in spec.robot_loss)
         kw.update(overrides)
         return cls(**kw)

@@ -232,7 +232,10 @@ class FaultsSpec(_Section):
     the last value received), ``message_delay`` [steps] on every neighbour message, detector
     ``detector_noise`` (relative standard deviation added to each count) and ``detector_dropout``
     (probability a reading is missing), and ``robot_loss`` events. ``seed`` seeds the fault generator
-    apart from the radiation counts, so a fault-free run is unchanged by adding this section."""
+    apart from the radiation counts, so a fault-free run is unchanged by adding this section.
+    ``detection_delay`` [s] is how long the neighbours of a lost robot take to notice (a heartbeat
+    timeout); ``recovery_margin`` is the normalised stress margin the re-designed structure must reach
+    (edges are added until it does)."""
 
     message_loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
     message_delay: Annotated[int, Field(ge=0)] = 0
@@ -240,6 +243,8 @@ class FaultsSpec(_Section):
     detector_dropout: Annotated[float, Field(ge=0, lt=1)] = 0.0
     robot_loss: list[RobotLossSpec] = Field(default_factory=list)
     seed: int = 0
+    detection_delay: NonNegative = 0.5
+    recovery_margin: NonNegative = 0.3
 
 
 class ScenarioSpec(_Section):
