@@ -88,25 +88,17 @@ class ScenarioProblemFactory:
 
     def __call__(self) -> BenchmarkProblem:
         """Build a fresh :class:`~ompl_planners.benchmark.BenchmarkProblem` from the scenario file."""
-        from formplan.planning import FormationAdapter, build_problem, verify_path
+        from formplan.planning import apf_options, build_problem, verify_path
 
         sc = self.load()
         prob = build_problem(sc)
         ps = sc.planner
         rng_ = ps.range if self.range is None else (self.range or None)
         step = self.check_step if self.check_step is not None else max(0.01, 0.1 * sc.formation.robot_radius)
-        # the options formplan.planning.plan gives APF-RRT* (kept in step with it by hand)
         apf: dict[str, Any] = {"obstacle_info": prob.checker, "k_att": ps.k_att, "k_rep": ps.k_rep,
                                "influence_range": ps.influence_range, "max_iterations": self.max_iterations,
-                               "goal_bias": ps.goal_bias if self.goal_bias is None else self.goal_bias}
-        if prob.reach > 0:
-            m = sc.mission
-            apf["max_repulsion"] = 1.0
-            apf["extension_adapter"] = FormationAdapter(getattr(prob, "plan_checker", prob.checker),
-                                                        sc.formation.r_centered, tuple(m.scale_range), prob.metric)
-            apf["clearance_lipschitz"] = max(1.0, float(m.scale_range[1]))
-        else:
-            apf["clearance_lipschitz"] = 1.0
+                               "goal_bias": ps.goal_bias if self.goal_bias is None else self.goal_bias,
+                               **apf_options(sc, prob)}   # the same help formplan.planning.plan gives
         apf = _accepted_apf_options(apf)
         checker, reach = prob.checker, prob.reach
 

@@ -463,6 +463,29 @@ def _seed_ompl(seed: int) -> None:
         ou.setLogLevel(level)
 
 
+def apf_options(scenario: Scenario, problem: "PlanningProblem", adapt: bool = True) -> dict[str, Any]:
+    """Options APF-RRT* gets on a scenario's problem beyond the scenario's ``planner`` section.
+
+    Used by :func:`plan` and by the benchmark factory, so both give our planner the same help.
+
+    * ``clearance_lipschitz``: clearance is 1-Lipschitz in the robots' displacement, which is at most
+      ``max(1, max scale)`` times the pose metric (see ``ompl_planners.spaces``): lets APF-RRT* skip
+      provably far-away clearance queries.
+    * ``max_repulsion = 1``: a formation threads passages with decimetres of clearance, where eq. (8)'s
+      ``1/d^3`` explodes.
+    * ``extension_adapter`` (when ``adapt``): a :class:`FormationAdapter` that retries a blocked step
+      turned, shrunk or slid.
+    """
+    if problem.reach <= 0:
+        return {"clearance_lipschitz": 1.0}
+    m = scenario.mission
+    opts: dict[str, Any] = {"clearance_lipschitz": max(1.0, float(m.scale_range[1])), "max_repulsion": 1.0}
+    if adapt:
+        opts["extension_adapter"] = FormationAdapter(problem.plan_checker, scenario.formation.r_centered,
+                                                     tuple(m.scale_range), problem.metric)
+    return opts
+
+
 def plan(scenario: Scenario, planner: str | None = None, time_limit: float | None = None,
          seed: int | None = None, stop_at_first: bool = False, check_step: float | None = None,
          problem: PlanningProblem | None = None, adapt: bool = True, **planner_options: Any) -> PlanResult:
@@ -512,16 +535,8 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     _seed_ompl(seed)
     apf_kw = {k: opts[k] for k in ("k_att", "k_rep", "influence_range", "max_iterations")}
     apf_kw.update({k: v for k, v in opts.items() if k not in apf_kw and k not in ("range", "goal_bias")})
-    # clearance is 1-Lipschitz in the robots' displacement, which is at most max(1, max scale) times
-    # the pose metric (see ompl_planners.spaces): lets APF-RRT* skip provably far-away queries
-    if prob.reach > 0:
-        # a formation threads passages with decimetres of clearance, where eq. (8)'s 1/d^3 explodes
-        apf_kw.setdefault("max_repulsion", 1.0)
-    if adapt and prob.reach > 0:
-        m = scenario.mission
-        apf_kw["extension_adapter"] = FormationAdapter(prob.plan_checker, scenario.formation.r_centered,
-                                                       tuple(m.scale_range), prob.metric)
-    apf_kw["clearance_lipschitz"] = max(1.0, float(scenario.mission.scale_range[1])) if prob.reach > 0 else 1.0
+    for k, v in apf_options(scenario, prob, adapt=adapt).items():
+        apf_kw.setdefault(k, v)
     p = make_planner(name, si, range=opts["range"], goal_bias=opts["goal_bias"], seed=seed,
                      obstacle_info=prob.checker, **apf_kw)
     ss.setPlanner(p)
