@@ -338,9 +338,10 @@ class Scenario:
         """``(n, 2)`` where the robots start [m]; the formation at the start pose when not given."""
         if self.spec.formation.initial_positions is not None:
             return np.array(self.spec.formation.initial_positions, float)
-        from formplan.footprint import FootprintChecker
+        from formplan.footprint import pose_matrix
 
-        return FootprintChecker(self.world, self.formation).positions(self._formation_pose("start"))
+        a, b = pose_matrix(self._formation_pose("start"))
+        return self.formation.r_centered @ a.T + b
 
     def _formation_pose(self, which: str) -> np.ndarray:
         p: PoseSpec = getattr(self.mission, which)

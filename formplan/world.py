@@ -279,7 +279,7 @@ class World:
         """``(k,)`` signed distance [m] from each point to the nearest obstacle (inf if none).
 
         Exact wherever the result is below ``cutoff``. Beyond it the value may be a lower bound
-        (the distance to a polygon's bounding circle), which is all a collision test with a disc of
+        (the deepest edge line's signed distance), which is all a collision test with a disc of
         radius below ``cutoff`` needs: such tests skip the exact work for far obstacles.
         """
         p = np.asarray(points, float).reshape(-1, 2)
@@ -288,14 +288,13 @@ class World:
             npoly = self._poly_a.shape[0]
             hp = p @ self._poly_n - self._poly_off                            # (k, M*P)
             d = np.maximum.reduce([hp[:, i: i + npoly] for i in range(0, hp.shape[1], npoly)])  # (k, P)
+            # d < 0: inside, and d is already exact; only points just outside need their edges
             ki, pi = np.nonzero((d >= 0.0) & (d < cutoff))
             if len(ki):
                 rel = p[ki, None, :] - self._poly_a[pi]                                      # (K, M, 2)
                 e = self._poly_e[pi]
                 t = np.clip(np.einsum("kmi,kmi->km", rel, e) / self._poly_ee[pi], 0.0, 1.0)
-                dist = np.sqrt(np.min(np.sum((rel - t[..., None] * e) ** 2, axis=2), axis=1))
-                inside = np.all(e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0] >= 0.0, axis=1)
-                d[ki, pi] = np.where(inside, -dist, dist)
+                d[ki, pi] = np.sqrt(np.min(np.sum((rel - t[..., None] * e) ** 2, axis=2), axis=1))
             out = np.min(d, axis=1)
         if len(self._circ_ids):
             dc = np.linalg.norm(p[:, None, :] - self._circ[None, :, :2], axis=2) - self._circ[None, :, 2]

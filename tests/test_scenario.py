@@ -246,3 +246,10 @@ def test_faults_section():
     assert "faults.robot_loss[0].robot: robot 9 out of range for 7 robots" in error_of(doc(faults={"robot_loss": [{"robot": 9, "time": 1}]}))
     assert "faults.message_loss" in error_of(doc(faults={"message_loss": 1.5}))
     assert "faults.lost_packets: unknown key" in error_of(doc(faults={"lost_packets": 0.1}))
+
+
+def test_initial_positions_default_to_the_formation_at_the_start_pose():
+    d = doc(formation__initial_positions=None)
+    sc = scenario_from_dict(d)
+    np.testing.assert_allclose(sc.initial_positions, sc.checker.positions(sc.pose("start")))
+    np.testing.assert_allclose(sc.initial_positions.mean(axis=0), [5.0, 5.0])
