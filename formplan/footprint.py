@@ -243,6 +243,7 @@ class PointChecker(FootprintChecker):
         self.resolution = float(resolution) if resolution is not None else max(0.5 * self.radius, 0.1)
         self.reach = 0.0
         self.backend = "numpy"
+        self._bounds_f = tuple((float(lo), float(hi)) for lo, hi in world.bounds)
 
     def positions(self, pose: np.ndarray) -> np.ndarray:
         return np.asarray(pose, float)[None, :2]
@@ -253,8 +254,72 @@ class PointChecker(FootprintChecker):
     def min_robot_distance(self, poses: np.ndarray) -> np.ndarray:
         return np.full(len(np.atleast_2d(poses)), np.inf)
 
+    def _ends_inside(self, x: float, y: float) -> int:
+        """1 when a disc at ``(x, y)`` is inside the map by more than the world's tolerance, -1 when
+        it is outside by more than that, 0 on the boundary (let the exact test decide)."""
+        r, tol = self.radius, self.world.tolerance
+        (x0, x1), (y0, y1) = self._bounds_f
+        if x0 + r + tol < x < x1 - r - tol and y0 + r + tol < y < y1 - r - tol:
+            return 1
+        if x < x0 + r - tol or x > x1 - r + tol or y < y0 + r - tol or y > y1 - r + tol:
+            return -1
+        return 0
+
+    def _point_verdict(self, x: float, y: float) -> int:
+        """1 valid, -1 invalid, 0 too close to the boundary to tell with floats (see :meth:`is_valid`)."""
+        side = self._ends_inside(x, y)
+        if side <= 0:
+            return side
+        if not self.world.obstacles:
+            return 1
+        r, tol = self.radius, self.world.tolerance
+        d = self.world.distance_one(x, y, cutoff=r + 2.0 * tol)
+        return 1 if d > r + tol else (-1 if d < r - tol else 0)
+
     def is_valid(self, pose: np.ndarray) -> bool:
+        """Validity of one ``[x, y]``: the float loop of :meth:`World.distance_one` decides whenever
+        the disc is clear of the map's boundary and every obstacle by more than the world's
+        tolerance (then its answer is the batched one); :meth:`is_valid_batch` decides otherwise."""
+        if self.world.scalar_queries:
+            v = self._point_verdict(float(pose[0]), float(pose[1]))
+            if v:
+                return v > 0
         return bool(self.is_valid_batch(np.asarray(pose, float)[None])[0])
+
+    def motion_valid(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """True when every state of :meth:`motion_states` along ``a -> b`` is valid.
+
+        The same answer as checking those states with :meth:`is_valid_batch`, found faster where
+        floats settle it: both ends inside the map and the whole segment provably clear of every
+        obstacle (:meth:`World.segment_clear`) means every state on it is valid; an end that is
+        clearly invalid is itself one of the states checked. Anything else is checked state by state.
+        """
+        if self.world.scalar_queries:
+            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+            if self._ends_inside(ax, ay) > 0 and self._ends_inside(bx, by) > 0 \
+                    and self.world.segment_clear(ax, ay, bx, by, self.radius):
+                return True
+            if self._point_verdict(bx, by) < 0 or self._point_verdict(ax, ay) < 0:
+                return False
+        return bool(np.all(self.is_valid_batch(self.motion_states(a, b))))
+
+    def clearance(self, pose: np.ndarray) -> float:
+        if self.world.scalar_queries:
+            return self.world.distance_one(float(pose[0]), float(pose[1])) - self.radius
+        return super().clearance(pose)
+
+    def clearance_details(self, pose: np.ndarray) -> Clearance:
+        if not self.world.scalar_queries:
+            return super().clearance_details(pose)
+        x, y = float(pose[0]), float(pose[1])
+        d, q, u, i = self.world.nearest_one(x, y)
+        return Clearance(d - self.radius, 0, i, np.array([x, y]), np.array(q), np.array(u))
+
+    def clearance_and_direction(self, pose: np.ndarray) -> tuple[float, np.ndarray]:
+        if not self.world.scalar_queries:
+            return super().clearance_and_direction(pose)
+        d, _, u, _ = self.world.nearest_one(float(pose[0]), float(pose[1]))
+        return d - self.radius, np.array(u)
 
     def is_valid_batch(self, poses: np.ndarray) -> np.ndarray:
         p = np.atleast_2d(np.asarray(poses, float))[:, :2]

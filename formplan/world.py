@@ -14,6 +14,7 @@ batched edge checks use, and the tests check it against FCL.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import fcl
@@ -23,6 +24,11 @@ from formplan.errors import ScenarioError
 
 #: Height [m] of the prisms obstacles are extruded to; robots are spheres centred on z = 0.
 EXTRUSION_HEIGHT = 4.0
+
+#: Up to this many obstacles the one-point / one-segment queries loop over floats
+#: (:meth:`World.nearest_one`, :meth:`World.distance_one`, :meth:`World.segment_clear`); beyond it
+#: callers should use the vectorised queries.
+SCALAR_MAX_OBSTACLES = 64
 
 
 @dataclass(frozen=True)
@@ -208,6 +214,28 @@ class World:
         # edge-major columns (m * P + p) so the max over edges is M contiguous (k, P) slices
         self._poly_n = normals.transpose(1, 0, 2).reshape(-1, 2).T   # (2, M*P)
         self._poly_off = offsets.T.reshape(-1)                       # (M*P,)
+        self._pack_scalar(polys, normals, offsets)
+
+    def _pack_scalar(self, polys: list[np.ndarray], normals: np.ndarray, offsets: np.ndarray) -> None:
+        """The same geometry as plain Python floats, for the one-point and one-segment queries.
+
+        A numpy call costs about a microsecond whatever its size, so for one point and a few
+        obstacles a loop over floats with a bounding-box cull beats the padded arrays several times.
+        """
+        self._s_polys = []  # (index, xmin, xmax, ymin, ymax, vertices, edges)
+        for k, p in enumerate(polys):
+            edges = []
+            for m in range(len(p)):
+                a, e = p[m], p[(m + 1) % len(p)] - p[m]
+                edges.append((float(a[0]), float(a[1]), float(e[0]), float(e[1]), float(max(e @ e, 1e-300)),
+                              float(normals[k, m, 0]), float(normals[k, m, 1]), float(offsets[k, m])))
+            self._s_polys.append((int(self._poly_ids[k]), float(p[:, 0].min()), float(p[:, 0].max()),
+                                  float(p[:, 1].min()), float(p[:, 1].max()),
+                                  tuple((float(x), float(y)) for x, y in p), tuple(edges)))
+        self._s_circs = [(int(i), float(c[0]), float(c[1]), float(c[2])) for i, c in zip(self._circ_ids, self._circ)]
+        self._scalar_ok = len(self.obstacles) <= SCALAR_MAX_OBSTACLES
+        # slack for rounding: coordinates of the map's size carry errors far below this
+        self.tolerance = 1e-9 * max(1.0, float(np.max(np.abs(self.bounds))))
 
     # ----------------------------------------------------------------------------- queries
     @property
@@ -300,6 +328,149 @@ class World:
             dc = np.linalg.norm(p[:, None, :] - self._circ[None, :, :2], axis=2) - self._circ[None, :, 2]
             out = np.minimum(out, np.min(dc, axis=1))
         return out
+
+    # ----------------------------------------------------------------------------- one point, floats
+    @property
+    def scalar_queries(self) -> bool:
+        """True when the one-point / one-segment float queries are the fast choice (few obstacles)."""
+        return self._scalar_ok
+
+    def distance_one(self, x: float, y: float, cutoff: float = math.inf) -> float:
+        """Signed distance [m] from the point ``(x, y)`` to the nearest obstacle (inf if none).
+
+        The float-loop twin of :meth:`signed_distance` for one point, with the same contract: exact
+        wherever the result is below ``cutoff``; beyond it a lower bound that is at least ``cutoff``
+        (obstacles whose bounding box or deepest edge line is that far are not looked at closely).
+        """
+        best = math.inf
+        lim = cutoff      # an obstacle whose lower bound reaches this cannot change the answer
+        skipped = False
+        for _, x0, x1, y0, y1, _, edges in self._s_polys:
+            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+            if (gx > 0.0 or gy > 0.0) and (lim <= 0.0 or gx * gx + gy * gy >= lim * lim):
+                skipped = True  # outside the polygon's box: the box gap is a lower bound
+                continue
+            h = max(nx * x + ny * y - c for _, _, _, _, _, nx, ny, c in edges)
+            if h >= lim:
+                skipped = True  # the deepest edge line is a lower bound everywhere (exact inside)
+                continue
+            if h < 0.0:
+                d = h
+            else:
+                d2 = math.inf
+                for ax, ay, ex, ey, ee, _, _, _ in edges:
+                    rx, ry = x - ax, y - ay
+                    t = (rx * ex + ry * ey) / ee
+                    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                    dx, dy = rx - t * ex, ry - t * ey
+                    q = dx * dx + dy * dy
+                    if q < d2:
+                        d2 = q
+                d = math.sqrt(d2)
+            if d < best:
+                best = d
+                if d < lim:
+                    lim = d
+        for _, cx, cy, r in self._s_circs:
+            d = math.hypot(x - cx, y - cy) - r
+            if d < best:
+                best = d
+        if skipped and best > cutoff:
+            return float(cutoff)  # something skipped may be nearer than best, but not nearer than cutoff
+        return best
+
+    def nearest_one(self, x: float, y: float) -> tuple[float, tuple[float, float], tuple[float, float], int]:
+        """:meth:`nearest` for the one point ``(x, y)``, with floats.
+
+        Returns ``(distance, nearest boundary point, unit direction away from the obstacle, obstacle
+        index)``, the same answer (to rounding) and the same ties as :meth:`nearest`: the first
+        polygon, edge or disc wins among equals, polygons before discs.
+        """
+        best_d, best_q, best_u, best_i = math.inf, (0.0, 0.0), (1.0, 0.0), -1
+        for i, x0, x1, y0, y1, _, edges in self._s_polys:
+            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+            if (gx > 0.0 or gy > 0.0) and (best_d < 0.0 or gx * gx + gy * gy > best_d * best_d):
+                continue  # outside the box and strictly farther than the best so far: cannot win
+            h, hn = -math.inf, None
+            for _, _, _, _, _, nx, ny, c in edges:
+                v = nx * x + ny * y - c
+                if v > h:
+                    h, hn = v, (nx, ny)
+            if h < 0.0:
+                d, u, q = h, hn, (x - h * hn[0], y - h * hn[1])
+            else:
+                d2, vec = math.inf, (0.0, 0.0)
+                for ax, ay, ex, ey, ee, _, _, _ in edges:
+                    rx, ry = x - ax, y - ay
+                    t = (rx * ex + ry * ey) / ee
+                    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                    dx, dy = rx - t * ex, ry - t * ey
+                    s2 = dx * dx + dy * dy
+                    if s2 < d2:
+                        d2, vec = s2, (dx, dy)
+                d = math.sqrt(d2)
+                norm = math.sqrt(vec[0] * vec[0] + vec[1] * vec[1])
+                u = hn if norm < 1e-12 else (vec[0] / norm, vec[1] / norm)
+                q = (x - vec[0], y - vec[1])
+            if d < best_d:
+                best_d, best_q, best_u, best_i = d, q, u, i
+        for i, cx, cy, r in self._s_circs:
+            vx, vy = x - cx, y - cy
+            norm = math.hypot(vx, vy)
+            d = norm - r
+            if d < best_d:
+                u = (vx / norm, vy / norm) if norm > 1e-12 else (1.0, 0.0)
+                best_d, best_q, best_u, best_i = d, (cx + u[0] * r, cy + u[1] * r), u, i
+        return best_d, best_q, best_u, best_i
+
+    def segment_clear(self, ax: float, ay: float, bx: float, by: float, radius: float) -> bool:
+        """True when every point of the segment ``(ax, ay) -> (bx, by)`` is provably farther than
+        ``radius + tolerance`` from every obstacle; False when that could not be shown (the segment
+        may or may not come closer: ask the exact sampled check).
+
+        A sufficient test only: per obstacle a bounding-box gap, then separating axes (the
+        polygon's edge normals, the segment's normal and direction), or the disc's centre distance.
+        """
+        R = radius + self.tolerance
+        sx, sy = bx - ax, by - ay
+        lx0, lx1 = (ax, bx) if ax <= bx else (bx, ax)
+        ly0, ly1 = (ay, by) if ay <= by else (by, ay)
+        L2 = sx * sx + sy * sy
+        L = math.sqrt(L2)
+        for _, x0, x1, y0, y1, verts, edges in self._s_polys:
+            if x0 - lx1 > R or lx0 - x1 > R or y0 - ly1 > R or ly0 - y1 > R:
+                continue
+            for _, _, _, _, _, nx, ny, c in edges:
+                if nx * ax + ny * ay - c > R and nx * bx + ny * by - c > R:
+                    break  # both ends beyond one edge line: the whole segment is
+            else:
+                if L == 0.0:
+                    return False
+                ux, uy = sx / L, sy / L
+                lo_n = hi_n = lo_t = hi_t = None
+                for vx, vy in verts:
+                    rx, ry = vx - ax, vy - ay
+                    n_ = ux * ry - uy * rx   # side of the segment's line
+                    t_ = ux * rx + uy * ry   # along the segment
+                    if lo_n is None:
+                        lo_n = hi_n = n_
+                        lo_t = hi_t = t_
+                    else:
+                        lo_n, hi_n = min(lo_n, n_), max(hi_n, n_)
+                        lo_t, hi_t = min(lo_t, t_), max(hi_t, t_)
+                if not (lo_n > R or hi_n < -R or lo_t > L + R or hi_t < -R):
+                    return False
+        for _, cx, cy, r in self._s_circs:
+            rr = r + R
+            rx, ry = cx - ax, cy - ay
+            t = (rx * sx + ry * sy) / L2 if L2 > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            dx, dy = rx - t * sx, ry - t * sy
+            if dx * dx + dy * dy <= rr * rr:
+                return False
+        return True
 
     def collides_disc(self, center, radius: float) -> int:
         """FCL answer: index of an obstacle a disc (sphere) of ``radius`` at ``center`` hits, or -1."""

@@ -128,3 +128,67 @@ def test_many_robots_batch_matches_single(n):
     q = np.c_[rng.uniform(-30, 30, (50, 2)), rng.uniform(-3, 3, 50), rng.uniform(0.5, 1.5, 50)]
     single = np.array([ch.is_valid(p) for p in q])
     assert np.array_equal(single, ch.is_valid_batch(q))
+
+
+def _grazing_world():
+    return World(np.array([[0.0, 20.0], [0.0, 20.0]]), [
+        Obstacle.box([5, 5], [2, 4], 0.0, "axis-box"), Obstacle.box([15, 5], [2, 2], math.pi / 4, "diamond"),
+        Obstacle.circle([5, 15], 2.0, "disc"), Obstacle.polygon([[12, 12], [16, 12], [14, 16]], "triangle"),
+        Obstacle.box([6, 6], [3, 1], 0.3, "crossbar")])
+
+
+@given(st.lists(st.tuples(st.floats(-1.0, 21.0), st.floats(-1.0, 21.0), st.floats(0.0, 2 * math.pi),
+                          st.floats(0.0, 4.0)), min_size=1, max_size=25),
+       st.sampled_from([0.0, 0.3, 0.32]), st.booleans())
+def test_point_checker_float_paths_agree_with_the_batched_checks(motions, radius, table1):
+    """is_valid, motion_valid and the clearance queries give the batched numpy answers exactly."""
+    w = load_scenario("table1").world if table1 else _grazing_world()
+    scale = 5.0 if table1 else 1.0  # table1 is 100 m wide: stretch the motions to reach its obstacles
+    ch = PointChecker(w, radius=radius, resolution=0.15)
+    assert w.scalar_queries
+    a = np.array([m[:2] for m in motions]) * scale
+    heading = np.array([m[2] for m in motions])
+    b = a + np.array([m[3] for m in motions])[:, None] * np.c_[np.cos(heading), np.sin(heading)]
+    for pts in (a, b):
+        assert [ch.is_valid(p) for p in pts] == ch.is_valid_batch(pts).tolist()
+    for p, q in zip(a, b):
+        assert ch.motion_valid(p, q) == bool(np.all(ch.is_valid_batch(ch.motion_states(p, q))))
+    near = w.nearest(a)
+    for k, p in enumerate(a):
+        assert ch.clearance(p) == pytest.approx(near.distance[k] - radius, abs=1e-12)
+        d, u = ch.clearance_and_direction(p)
+        assert d == pytest.approx(near.distance[k] - radius, abs=1e-12)
+        np.testing.assert_allclose(u, near.direction[k], atol=1e-9)
+        c = ch.clearance_details(p)
+        assert c.obstacle == near.obstacle[k] and c.distance == pytest.approx(d, abs=1e-12)
+
+
+@given(st.integers(0, 4), st.floats(0.0, 2 * math.pi), st.floats(-0.02, 0.02), st.floats(0.0, 2.0))
+def test_point_checker_motions_grazing_obstacles(obstacle, heading, offset, length):
+    """Motions that start exactly one radius (give or take 2 cm) from an obstacle's boundary."""
+    w = _grazing_world()
+    ch = PointChecker(w, radius=0.3, resolution=0.15)
+    o = w.obstacles[obstacle]
+    toward = np.array([math.cos(heading), math.sin(heading)])
+    # walk in from far away along `toward` to the obstacle's boundary, then stand back radius + offset
+    far = o.center - 10.0 * toward
+    t = np.linspace(0.0, 10.0, 4001)
+    sd = w.signed_distance(far + t[:, None] * toward)
+    hit = far + t[int(np.argmax(sd <= 0.0))] * toward
+    a = hit - (0.3 + offset) * toward
+    for turn in (0.0, 0.5 * math.pi, 0.9 * math.pi):
+        c, s = math.cos(turn), math.sin(turn)
+        d = np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1]])
+        b = a + length * d
+        assert ch.motion_valid(a, b) == bool(np.all(ch.is_valid_batch(ch.motion_states(a, b))))
+        assert ch.is_valid(a) == bool(ch.is_valid_batch(a[None])[0])
+
+
+def test_point_checker_with_many_obstacles_uses_the_batched_path():
+    obs = [Obstacle.circle([2.0 * i + 1, 5.0], 0.5, f"c{i}") for i in range(70)]
+    ch = PointChecker(World(np.array([[0.0, 150.0], [0.0, 10.0]]), obs), radius=0.2)
+    assert not ch.world.scalar_queries
+    assert ch.is_valid(np.array([2.0, 5.0])) and not ch.is_valid(np.array([1.0, 5.4]))
+    assert not ch.motion_valid(np.array([0.5, 3.0]), np.array([0.5, 7.0]))
+    assert ch.motion_valid(np.array([0.5, 3.0]), np.array([10.0, 3.0]))
+    assert ch.clearance(np.array([1.0, 7.0])) == pytest.approx(2.0 - 0.5 - 0.2)

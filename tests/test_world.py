@@ -87,3 +87,112 @@ def test_cutoff_is_exact_below_and_a_bound_above(points, cutoff):
 def test_non_convex_polygon_rejected():
     with pytest.raises(ScenarioError, match="not convex"):
         Obstacle.polygon([[0, 0], [4, 0], [1, 1], [0, 4]], "arrow")
+
+
+def overlapping_world():
+    """make_world plus obstacles that overlap it and each other (points inside two at once)."""
+    w = make_world()
+    return World(w.bounds, [*w.obstacles, Obstacle.box([6, 6], [3, 1], 0.3, "crossbar"),
+                            Obstacle.circle([6.5, 4.0], 1.0, "disc-on-box"),
+                            Obstacle.polygon([[11, 11], [14, 10], [13, 13]], "triangle-overlap")])
+
+
+# points anywhere on and around the map, and points within a few cm of some obstacle's vertex
+_coords = st.floats(-3.0, 23.0, allow_nan=False)
+_near_vertex = st.tuples(st.integers(0, 40), st.floats(-0.05, 0.05), st.floats(-0.05, 0.05))
+
+
+def _points(world, free, near):
+    verts = np.vstack([o.vertices if o.kind != "circle" else o.center + [o.radius, 0.0] for o in world.obstacles])
+    out = [(x, y) for x, y in free]
+    out += [tuple(verts[i % len(verts)] + [dx, dy]) for i, dx, dy in near]
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+@given(st.lists(st.tuples(_coords, _coords), max_size=25), st.lists(_near_vertex, max_size=15),
+       st.floats(0.0, 3.0), st.booleans())
+def test_one_point_float_queries_agree_with_the_vectorised_ones(free, near, cutoff, overlap):
+    w = overlapping_world() if overlap else make_world()
+    p = _points(w, free, near)
+    if not len(p):
+        return
+    exact = w.nearest(p)
+    batch = w.signed_distance(p, cutoff=cutoff)
+    for k, (x, y) in enumerate(p):
+        d, q, u, i = w.nearest_one(x, y)
+        assert d == pytest.approx(exact.distance[k], abs=1e-12)
+        assert w.distance_one(x, y) == pytest.approx(exact.distance[k], abs=1e-12)
+        assert i == exact.obstacle[k]
+        # always a consistent answer: a unit direction from a boundary point q with p = q + d u ...
+        assert math.hypot(*u) == pytest.approx(1.0)
+        np.testing.assert_allclose(np.add(q, d * np.array(u)), [x, y], atol=1e-9)
+        assert abs(w.signed_distance(np.array([q]))[0]) < 1e-9
+        # ... and the same one for generic points (the near-vertex ones include symmetric ties such as
+        # a box's diagonal, where rounding picks the face and either answer is right)
+        if k < len(free) and abs(d) > 1e-6:
+            np.testing.assert_allclose(q, exact.point[k], atol=1e-9)
+            np.testing.assert_allclose(u, exact.direction[k], atol=1e-9)
+        c = w.distance_one(x, y, cutoff=cutoff)
+        if exact.distance[k] < cutoff - 1e-12:
+            assert c == pytest.approx(exact.distance[k], abs=1e-12)  # exact below the cutoff ...
+        else:
+            assert cutoff - 1e-12 <= c <= exact.distance[k] + 1e-12  # ... a bound at least cutoff above
+        assert (c < cutoff) == (batch[k] < cutoff) or abs(exact.distance[k] - cutoff) < 1e-12
+
+
+@given(st.tuples(_coords, _coords), st.floats(0.0, 2 * math.pi), st.floats(0.0, 6.0), st.floats(0.0, 1.0),
+       st.booleans())
+def test_segment_clear_is_sound(a, heading, length, radius, overlap):
+    """Whenever segment_clear says so, every point of the segment is farther than radius."""
+    w = overlapping_world() if overlap else make_world()
+    a = np.array(a)
+    b = a + length * np.array([math.cos(heading), math.sin(heading)])
+    clear = w.segment_clear(a[0], a[1], b[0], b[1], radius)
+    pts = a + np.linspace(0.0, 1.0, 2001)[:, None] * (b - a)
+    d = w.signed_distance(pts)
+    if clear:
+        assert d.min() > radius
+    # a segment whose bounding box, grown by the radius, misses every obstacle's box is recognised
+    lo, hi = np.minimum(a, b) - radius - 1e-6, np.maximum(a, b) + radius + 1e-6
+    boxes = [(o.center - o.radius, o.center + o.radius) if o.kind == "circle" else
+             (o.vertices.min(axis=0), o.vertices.max(axis=0)) for o in w.obstacles]
+    if all(np.any(hi < blo) or np.any(lo > bhi) for blo, bhi in boxes):
+        assert clear
+
+
+def test_float_queries_inside_overlapping_obstacles():
+    """Inside two obstacles at once the deeper one counts, even when a shallower one comes first."""
+    w = overlapping_world()
+    pts = np.array([[5.9, 6.0], [6.2, 6.1], [5.8, 4.1], [6.4, 4.0], [12.6, 11.8], [13.0, 12.1]])
+    exact = w.nearest(pts)
+    assert np.all(exact.distance < 0)
+    for k, (x, y) in enumerate(pts):
+        d, _, _, i = w.nearest_one(x, y)
+        assert d == pytest.approx(exact.distance[k], abs=1e-12) and i == exact.obstacle[k]
+        assert w.distance_one(x, y) == pytest.approx(exact.distance[k], abs=1e-12)
+        assert w.distance_one(x, y, cutoff=0.3) == pytest.approx(exact.distance[k], abs=1e-12)
+    assert exact.obstacle[0] == 4  # the crossbar, deeper than the axis box listed before it
+
+
+def test_segment_clear_hand_cases():
+    w = make_world()  # axis box x in [4, 6], y in [3, 7]
+    assert w.segment_clear(7.0, 2.0, 7.0, 8.0, 0.9)          # parallel to the right face, 1 m away
+    assert not w.segment_clear(7.0, 2.0, 7.0, 8.0, 1.0)      # exactly touching is not clear
+    assert not w.segment_clear(3.0, 5.0, 7.0, 5.0, 0.0)      # straight through the box
+    assert w.segment_clear(7.0, 8.0, 8.0, 9.0, 1.4)          # past the corner (6, 7) at sqrt(2)
+    assert not w.segment_clear(5.0, 10.0, 5.0, 14.0, 0.5)    # ends 1 m from the disc (radius 2 at (5, 15))
+    # diagonal past the corner (6, 7) at 2.5 / sqrt(2) = 1.77 m: only the segment's own normal separates
+    assert w.segment_clear(6.5, 9.0, 8.0, 7.5, 1.7)
+    assert not w.segment_clear(6.5, 9.0, 8.0, 7.5, 1.8)
+    # parallel to the diamond's upper-right face (outward normal (1, 1) / sqrt 2) at 1 m: its edge normal separates
+    c = np.array([15.0, 5.0]) + 2.0 * np.array([1.0, 1.0]) / math.sqrt(2)  # the face is 1 m from the centre
+    t = np.array([-1.0, 1.0]) / math.sqrt(2)
+    assert w.segment_clear(*(c - 0.5 * t), *(c + 0.5 * t), 0.95)
+    assert not w.segment_clear(*(c - 0.5 * t), *(c + 0.5 * t), 1.05)
+
+
+def test_many_obstacles_leave_the_float_queries_to_numpy():
+    obs = [Obstacle.circle([2.0 * i + 1, 5.0], 0.5, f"c{i}") for i in range(70)]
+    w = World(np.array([[0.0, 150.0], [0.0, 10.0]]), obs)
+    assert not w.scalar_queries
+    assert make_world().scalar_queries
