@@ -7,7 +7,8 @@ It places robot ``i`` at ``A r_i + b`` (eq. 4) with ``A = R(heading) diag(scale,
 
 The planner, the smoother and the simulation share one checker. It implements the small protocol
 the engines in :mod:`ompl_planners` expect (``is_valid``, ``is_valid_batch``, ``motion_valid``,
-``clearance``, ``clearance_and_direction``) without them importing formplan.
+``clearance``, ``clearance_and_direction``, and for the point robot ``clearance_within``) without
+them importing formplan.
 """
 
 from __future__ import annotations
@@ -320,6 +321,16 @@ class PointChecker(FootprintChecker):
             return super().clearance_and_direction(pose)
         d, _, u, _ = self.world.nearest_one(float(pose[0]), float(pose[1]))
         return d - self.radius, np.array(u)
+
+    def clearance_within(self, pose: np.ndarray, cutoff: float) -> tuple[float, np.ndarray | None]:
+        """:meth:`clearance_and_direction` where the clearance is at most ``cutoff`` [m]; beyond it
+        ``(lower bound > cutoff, None)``, found without looking closely at far obstacles (the APF
+        steering needs the direction only inside its influence range)."""
+        if not self.world.scalar_queries:
+            d, u = self.clearance_and_direction(pose)
+            return (d, u) if d <= cutoff else (d, None)
+        d, _, u, _ = self.world.nearest_one(float(pose[0]), float(pose[1]), cutoff + self.radius)
+        return d - self.radius, (np.array(u) if u is not None else None)
 
     def is_valid_batch(self, poses: np.ndarray) -> np.ndarray:
         p = np.atleast_2d(np.asarray(poses, float))[:, :2]

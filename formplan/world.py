@@ -380,24 +380,37 @@ class World:
             return float(cutoff)  # something skipped may be nearer than best, but not nearer than cutoff
         return best
 
-    def nearest_one(self, x: float, y: float) -> tuple[float, tuple[float, float], tuple[float, float], int]:
+    def nearest_one(self, x: float, y: float, cutoff: float = math.inf
+                    ) -> tuple[float, tuple[float, float] | None, tuple[float, float] | None, int]:
         """:meth:`nearest` for the one point ``(x, y)``, with floats.
 
         Returns ``(distance, nearest boundary point, unit direction away from the obstacle, obstacle
         index)``, the same answer (to rounding) and the same ties as :meth:`nearest`: the first
         polygon, edge or disc wins among equals, polygons before discs.
+
+        With a finite ``cutoff`` [m], obstacles provably farther than it are not looked at closely.
+        The answer is the same whenever the distance is at most ``cutoff``; otherwise it is
+        ``(lower bound > cutoff, None, None, -1)``.
         """
-        best_d, best_q, best_u, best_i = math.inf, (0.0, 0.0), (1.0, 0.0), -1
+        best_d, best_q, best_u, best_i = math.inf, None, None, -1
+        lim = cutoff     # an obstacle whose lower bound exceeds this cannot win (ties go to the earlier)
+        lb = math.inf    # smallest lower bound of the obstacles set aside
         for i, x0, x1, y0, y1, _, edges in self._s_polys:
             gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
             gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
-            if (gx > 0.0 or gy > 0.0) and (best_d < 0.0 or gx * gx + gy * gy > best_d * best_d):
-                continue  # outside the box and strictly farther than the best so far: cannot win
+            if gx > 0.0 or gy > 0.0:
+                g2 = gx * gx + gy * gy
+                if lim < 0.0 or g2 > lim * lim:
+                    lb = min(lb, math.sqrt(g2))  # outside the box: its distance is a lower bound
+                    continue
             h, hn = -math.inf, None
             for _, _, _, _, _, nx, ny, c in edges:
                 v = nx * x + ny * y - c
                 if v > h:
                     h, hn = v, (nx, ny)
+            if h > lim:
+                lb = min(lb, h)  # the deepest edge line bounds the distance from below
+                continue
             if h < 0.0:
                 d, u, q = h, hn, (x - h * hn[0], y - h * hn[1])
             else:
@@ -416,6 +429,8 @@ class World:
                 q = (x - vec[0], y - vec[1])
             if d < best_d:
                 best_d, best_q, best_u, best_i = d, q, u, i
+                if d < lim:
+                    lim = d
         for i, cx, cy, r in self._s_circs:
             vx, vy = x - cx, y - cy
             norm = math.hypot(vx, vy)
@@ -423,6 +438,10 @@ class World:
             if d < best_d:
                 u = (vx / norm, vy / norm) if norm > 1e-12 else (1.0, 0.0)
                 best_d, best_q, best_u, best_i = d, (cx + u[0] * r, cy + u[1] * r), u, i
+        if best_d > cutoff:
+            return min(lb, best_d), None, None, -1
+        if best_i < 0:  # no obstacles at all
+            return math.inf, (0.0, 0.0), (1.0, 0.0), -1
         return best_d, best_q, best_u, best_i
 
     def segment_clear(self, ax: float, ay: float, bx: float, by: float, radius: float) -> bool:

@@ -161,6 +161,13 @@ def test_point_checker_float_paths_agree_with_the_batched_checks(motions, radius
         np.testing.assert_allclose(u, near.direction[k], atol=1e-9)
         c = ch.clearance_details(p)
         assert c.obstacle == near.obstacle[k] and c.distance == pytest.approx(d, abs=1e-12)
+        for cutoff in (0.0, 0.5, 2.0, 5.0):
+            dw, uw = ch.clearance_within(p, cutoff)
+            if d <= cutoff:  # within the cutoff: the same answer ...
+                assert dw == pytest.approx(d, abs=1e-12)
+                np.testing.assert_allclose(uw, u, atol=1e-12)
+            else:            # ... beyond it a lower bound above the cutoff, and no direction
+                assert uw is None and cutoff < dw <= d + 1e-12
 
 
 @given(st.integers(0, 4), st.floats(0.0, 2 * math.pi), st.floats(-0.02, 0.02), st.floats(0.0, 2.0))
