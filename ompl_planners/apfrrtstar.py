@@ -12,6 +12,20 @@ Use it like any OMPL planner::
 The tree lives in preallocated numpy arrays (nearest and near-neighbour queries are one vectorised
 distance computation over all nodes); edges are checked with the space information's motion
 validator. Python owns every state this planner allocates.
+
+An iteration costs tens of microseconds, most of it Python's per-call overhead, so the loop takes
+shortcuts that do not change the tree (``APFRRTstar._shortcuts``; the tests compare both ways):
+
+- on the plane ``R^2`` the nodes are also kept as complex numbers (all distances to a point in one
+  numpy call) and a step is steered with floats;
+- random numbers come from the generator in blocks, the same sequence as one call each;
+- with a single goal state, a goal sample extends the node nearest the goal, which the loop tracks
+  anyway (approximate solutions), and the nodes whose goal step failed are remembered: that step
+  is deterministic (same node, same goal, the node's field is cached), so it would fail again
+  (a blocked motion stays blocked, and more nodes only bring a neighbour closer for the
+  minimum-separation rule). Steps changed by an extension adapter are never remembered;
+- ``clearance_within`` (when the obstacle information has it) answers the field's question with
+  one query that ignores what lies beyond the influence range.
 """
 
 from __future__ import annotations
@@ -53,6 +67,12 @@ class ObstacleInfo(Protocol):
     """
 
     def clearance_and_direction(self, v: np.ndarray) -> tuple[float, np.ndarray]: ...
+
+    # Optional, used when present:
+    #   clearance(v) -> float: the clearance alone (asked first when it is cheaper);
+    #   clearance_within(v, cutoff) -> (float, (2,) vector or None): clearance_and_direction where the
+    #   clearance is at most cutoff, else (a lower bound above cutoff, None). The planner asks with
+    #   cutoff = influence_range, beyond which the field is zero.
 
 
 @dataclass(frozen=True)
@@ -163,8 +183,10 @@ class Tree:
     costs:
         ``(N,)`` cost-to-come of each node [objective units; metre-equivalents for path length].
     clearances:
-        ``(N,)`` clearance ``d(x)`` [m] of each node from ``obstacle_info`` where it was queried (NaN
-        where the planner did not need it), or ``None`` without ``obstacle_info``.
+        ``(N,)`` clearance ``d(x)`` [m] of each node from ``obstacle_info``: exact wherever it is
+        within the influence range ``R`` and was queried; above ``R`` it may be exact or NaN (with
+        ``clearance_within`` the planner only learns that it exceeds ``R``); NaN where the planner
+        did not need it. ``None`` without ``obstacle_info``.
     goal_nodes:
         Indices of nodes that satisfy the goal.
     """
@@ -267,6 +289,11 @@ class APFRRTstar(ob.Planner):
     seed behave identically. The tree persists between ``solve`` calls until ``clear``.
     """
 
+    #: The loop's shortcuts: float steering and complex-number distances on the plane, the tracked
+    #: nearest node and remembered failures for goal samples, ``clearance_within``. Each gives the
+    #: same tree as the plain loop; the tests switch them off to check exactly that.
+    _shortcuts = True
+
     def __init__(self, si: ob.SpaceInformation, goal_bias: float = 0.3, range: float = 3.0,  # noqa: A002
                  k_att: float = 1.0, k_rep: float = 1.0, influence_range: float = 5.0,
                  rewire: str = "knearest", rewire_factor: float = 1.1, max_iterations: int | None = None,
@@ -288,6 +315,8 @@ class APFRRTstar(ob.Planner):
         self.extension_adapter = extension_adapter
         self.adapted_extensions = 0
         self.rng = np.random.default_rng(seed)
+        self._ustream = None
+        self._ustream_rng = None
         self._metric: SpaceMetric | None = None
         self._reset_tree()
         self._reset_stats()
@@ -315,6 +344,22 @@ class APFRRTstar(ob.Planner):
         """Restart the random generator from ``seed``."""
         self._set(seed=seed)
         self.rng = np.random.default_rng(seed)
+        self._ustream = None
+
+    def _uniform_stream(self):
+        """Uniform doubles in ``[0, 1)`` from ``rng``, drawn in blocks (one numpy call per 256): the
+        same sequence as calling ``rng.random()`` each time, at a tenth of the cost. Kept across
+        ``solve`` calls, so a second call continues the sequence."""
+        if self._ustream is None or self._ustream_rng is not self.rng:  # rng replaced from outside: follow it
+            rng = self.rng
+
+            def blocks():
+                while True:
+                    yield from rng.random(256).tolist()
+
+            self._ustream = blocks()
+            self._ustream_rng = rng
+        return self._ustream
 
     # ------------------------------------------------------------------ OMPL interface
     def setup(self) -> None:
@@ -370,6 +415,7 @@ class APFRRTstar(ob.Planner):
         d = self._metric.dim if self._metric is not None else int(self._si.getStateDimension())
         self._n = 0
         self._X = np.empty((capacity, d))
+        self._Z = np.empty(capacity, dtype=complex)  # x + i y of each node (used on the plane R^2 only)
         self._parent = np.full(capacity, -1, dtype=np.int64)
         self._cost = np.empty(capacity)
         self._clr = np.full(capacity, np.nan)     # exact clearance where queried
@@ -393,6 +439,7 @@ class APFRRTstar(ob.Planner):
     def _grow(self) -> None:
         cap = 2 * self._X.shape[0]
         self._X = np.resize(self._X, (cap, self._X.shape[1]))
+        self._Z = np.resize(self._Z, cap)
         self._parent = np.resize(self._parent, cap)
         self._cost = np.resize(self._cost, cap)
         self._clr = np.resize(self._clr, cap)
@@ -404,6 +451,8 @@ class APFRRTstar(ob.Planner):
             self._grow()
         i = self._n
         self._X[i] = x
+        if len(x) >= 2:
+            self._Z[i] = complex(x[0], x[1])
         self._parent[i] = parent
         self._cost[i] = cost
         self._clr[i] = np.nan
@@ -430,9 +479,20 @@ class APFRRTstar(ob.Planner):
         return out
 
     def _clearance(self, i: int) -> float:
-        """Exact clearance of node ``i`` (queried once, then cached with its direction)."""
+        """Clearance of node ``i``: exact (cached with its direction) when within the influence range
+        ``R``, else a number above ``R`` (a lower bound when the obstacle information answers
+        ``clearance_within``; kept in ``_clr_lb`` so the node is never asked again)."""
         d = self._clr[i]
         if np.isnan(d):
+            within = getattr(self.obstacle_info, "clearance_within", None) if self._shortcuts else None
+            if within is not None:  # one query that skips what lies beyond R
+                d, u = within(self._X[i], self.settings.influence_range)
+                d = float(d)
+                self._clr_lb[i] = d
+                if u is not None:
+                    self._clr[i] = d
+                    self._dir[i] = np.asarray(u, dtype=float)[:2]
+                return d
             cheap = getattr(self.obstacle_info, "clearance", None)
             if cheap is not None:  # the distance alone is cheaper; the direction only matters within R
                 d = float(cheap(self._X[i]))
@@ -486,6 +546,50 @@ class APFRRTstar(ob.Planner):
         if norm > s.range:
             force *= s.range / norm
         return m.clip(x_near + force), repelled
+
+    def _apf_point_plane(self, x_near: np.ndarray, i_near: int, x_rand: np.ndarray,
+                         goal_sample: bool) -> tuple[np.ndarray, bool, float]:
+        """:meth:`_apf_point` on the plane ``R^2`` (unit weight), with floats instead of 2-vectors.
+
+        The same eqs. (6)-(8) step by step; also returns the step's length ``|x_new - x_near|``.
+        """
+        s = self.settings
+        a0, a1 = float(x_near[0]), float(x_near[1])
+        dx, dy = float(x_rand[0]) - a0, float(x_rand[1]) - a1
+        dist = math.hypot(dx, dy)
+        if dist == 0.0:
+            return x_near.copy(), False, 0.0
+        if goal_sample and dist <= s.range:
+            return np.array(x_rand, dtype=float), False, dist
+        f = s.k_att * min(s.range, dist) / dist  # eq. (7)
+        fx, fy = f * dx, f * dy
+        repelled = False
+        if self.obstacle_info is not None and s.k_rep > 0.0 and self._clr_lb[i_near] <= s.influence_range:
+            d = self._clearance(i_near)
+            if d <= s.influence_range:
+                d = max(d, s.min_distance)
+                mag = s.range * s.k_rep * (1.0 / d - 1.0 / s.influence_range) / d ** 3  # eq. (8), pushing away
+                u = self._dir[i_near]
+                rx, ry = mag * float(u[0]), mag * float(u[1])
+                if s.repulsion == "sideways":
+                    back = rx * fx + ry * fy
+                    aa = fx * fx + fy * fy
+                    if back < 0.0 and aa > 0.0:
+                        rx, ry = rx - (back / aa) * fx, ry - (back / aa) * fy  # drop the part that pushes back
+                if s.max_repulsion is not None:
+                    cap = s.max_repulsion * s.range * s.k_att
+                    nrep = math.sqrt(rx * rx + ry * ry)
+                    if nrep > cap:
+                        rx, ry = rx * (cap / nrep), ry * (cap / nrep)  # saturated field
+                fx, fy = fx + rx, fy + ry
+                repelled = True
+        norm = math.hypot(fx, fy)
+        if norm > s.range:
+            fx, fy = fx * (s.range / norm), fy * (s.range / norm)
+        lo, hi = self._metric.low, self._metric.high
+        x0 = min(max(a0 + fx, float(lo[0])), float(hi[0]))
+        x1 = min(max(a1 + fy, float(lo[1])), float(hi[1]))
+        return np.array([x0, x1]), repelled, math.hypot(x0 - a0, x1 - a1)
 
     def _solve(self, ptc: ob.PlannerTerminationCondition, t0: float) -> Any:
         S = ob.PlannerStatus
@@ -583,30 +687,85 @@ class APFRRTstar(ob.Planner):
             self.first_cost = float(best_cost)
         max_it = s.max_iterations
 
+        # the loop below runs ~10^4 times a second: settings and bound methods live in locals, and on
+        # the plane (R^2, unit weight) the nodes are also kept as complex numbers, so the distance of
+        # every node to a point is one numpy call (|z_i - z|, the same hypot as the generic metric),
+        # and a step is steered with floats (:meth:`_apf_point_plane`, the same eqs. (6)-(8))
+        uniform = self._uniform_stream().__next__
+        plane = self._shortcuts and m.euclidean and dim == 2
+        lo0, lo1 = float(m.low[0]), float(m.low[1] if dim > 1 else 0.0)
+        w0 = float(m.high[0] - m.low[0])
+        w1 = float(m.high[1] - m.low[1]) if dim > 1 else 0.0
+        # a single goal state: the nearest node to it is tracked (best_approx), and the nodes whose
+        # step to it failed are remembered (the step from a node to the goal is deterministic)
+        one_goal = self._shortcuts and goal_vec is not None and len(goal_samples) == 1
+        goal_failed: set[int] = set()
+        rho = s.range
+        min_sep = s.min_separation * s.range
+        knearest = s.rewire == "knearest"
+        lipschitz = s.clearance_lipschitz if self.obstacle_info is not None else None
+        if plane:
+            steer = self._apf_point_plane
+        else:
+            def steer(x_near: np.ndarray, i_near: int, x_rand: np.ndarray, goal_sample: bool):
+                x, rep = self._apf_point(x_near, i_near, x_rand, goal_sample)
+                return x, rep, float(m.distance(x_near, x))
+        if plane and goal_vec is not None and goal_threshold >= 0.0:
+            g0, g1 = float(goal_vec[0]), float(goal_vec[1])
+
+            def satisfied(x: np.ndarray) -> tuple[bool, float]:  # noqa: F811 (the same test, with floats)
+                dg = abs(complex(float(x[0]) - g0, float(x[1]) - g1))  # hypot, bit for bit as dist_all's
+                return dg <= goal_threshold, dg
+
+        def dist_all(n: int, x: np.ndarray) -> np.ndarray:
+            if plane:
+                return np.abs(self._Z[:n] - complex(x[0], x[1]))
+            return m.distance(self._X[:n], x)
+
         while not ptc():
             if max_it is not None and self.iterations >= max_it:
                 break
             self.iterations += 1
             n = self._n
-            goal_sample = goal_p > 0.0 and self.rng.random() < goal_p
-            self.goal_samples += goal_sample
+            goal_sample = goal_p > 0.0 and uniform() < goal_p
             if goal_sample:
-                x_rand = goal_samples[int(self.rng.integers(len(goal_samples)))] if len(goal_samples) > 1 \
-                    else goal_samples[0]
+                self.goal_samples += 1
+                if one_goal:
+                    # the node nearest the goal is the one tracked for approximate solutions (same
+                    # distance, same first-index ties as an argmin), and a step from it that failed
+                    # fails again (module notes): skip the repeat
+                    i_near = best_approx
+                    if i_near in goal_failed:
+                        continue
+                    x_rand = goal_vec
+                else:
+                    x_rand = goal_samples[min(int(uniform() * len(goal_samples)), len(goal_samples) - 1)] \
+                        if len(goal_samples) > 1 else goal_samples[0]
+                    i_near = int(dist_all(n, x_rand).argmin())
             else:
-                x_rand = m.sample_uniform(self.rng)
-            X = self._X[:n]
-            i_near = int(m.distance(X, x_rand).argmin())
-            x_near = X[i_near]
-            x_new, repelled = self._apf_point(x_near, i_near, x_rand, goal_sample)
-            d_new = m.distance(X, x_new)
-            if d_new[i_near] <= 1e-12:
+                if plane:
+                    x_rand = (lo0 + uniform() * w0, lo1 + uniform() * w1)
+                else:
+                    x_rand = m.low + np.array([uniform() for _ in range(dim)]) * (m.high - m.low)
+                i_near = int(dist_all(n, x_rand).argmin())
+            x_near = self._X[i_near]
+            x_new, repelled, step = steer(x_near, i_near, x_rand, goal_sample)
+            if step <= 1e-12:
+                if goal_sample and one_goal:
+                    goal_failed.add(i_near)
                 continue
-            if repelled and float(d_new.min()) < s.min_separation * s.range:
-                continue  # a strong field points the same way whatever the sample: no duplicate nodes
+            d_new = None
+            if repelled:
+                d_new = dist_all(n, x_new)
+                if float(d_new.min()) < min_sep:
+                    if goal_sample and one_goal:
+                        goal_failed.add(i_near)  # more nodes only bring a neighbour closer
+                    continue  # a strong field points the same way whatever the sample: no duplicate nodes
             adapted = False
             if not motion_ok(x_near, x_new):
                 if self.extension_adapter is None:
+                    if goal_sample and one_goal:
+                        goal_failed.add(i_near)
                     continue
                 for cand in np.atleast_2d(self.extension_adapter.alternatives(x_near, x_new)):
                     if motion_ok(x_near, cand):
@@ -616,49 +775,53 @@ class APFRRTstar(ob.Planner):
                         break
                 else:
                     continue
+            if d_new is None or adapted:
+                d_new = dist_all(n, x_new)  # only for steps that survived: most failures never need it
 
             # near neighbours of x_new (RRT*'s k-nearest or shrinking-ball rule)
-            if adapted:
-                d_new = m.distance(X, x_new)
             card = n + 1
-            if s.rewire == "knearest":
+            if knearest:
+                # the k nearest, of those closer than one step (as OMPL's RRT*: no longer edge)
                 k = min(n, int(math.ceil(k_rrt * math.log(card))))
-                near = np.argpartition(d_new, k - 1)[:k] if k < n else np.arange(n)
-                near = near[d_new[near] < s.range]  # as OMPL's RRT*: no edge longer than one step
+                near = np.flatnonzero(d_new < rho)
+                if len(near) > k:
+                    near = near[np.argpartition(d_new[near], k - 1)[:k]]
             else:
-                r = min(s.range, r_rrt * (math.log(card) / card) ** (1.0 / dim))
+                r = min(rho, r_rrt * (math.log(card) / card) ** (1.0 / dim))
                 near = np.flatnonzero(d_new <= r)
-            if not np.any(near == i_near):
-                near = np.append(near, i_near)
-            c_edge = d_new[near] if path_length else edge_costs(X[near], x_new)
+            near = near.tolist()
+            if i_near not in near:
+                near.append(i_near)
+            c_edge = d_new[near].tolist() if path_length else edge_costs(self._X[near], x_new).tolist()
+            costs = self._cost
+            c_near = costs[near].tolist()
 
             # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
-            through = self._cost[near] + c_edge
-            order = through.argsort(kind="stable")
+            through = [c + e for c, e in zip(c_near, c_edge)]
             checked: dict[int, bool] = {}
             parent_pos = -1
-            for pos in order:
-                j = int(near[pos])
-                ok = True if j == i_near else motion_ok(X[j], x_new)
+            for pos in sorted(range(len(near)), key=through.__getitem__):  # stable, as argsort(kind="stable")
+                j = near[pos]
+                ok = True if j == i_near else motion_ok(self._X[j], x_new)
                 checked[j] = ok
                 if ok:
-                    parent_pos = int(pos)
+                    parent_pos = pos
                     break
-            parent = int(near[parent_pos])
-            lb = -np.inf
-            if s.clearance_lipschitz is not None and self.obstacle_info is not None:
+            parent = near[parent_pos]
+            lb = -math.inf
+            if lipschitz is not None:
                 # best bound from every node's known clearance (one pass over d_new, already computed)
-                lb = float((self._clr_lb[:n] - s.clearance_lipschitz * d_new).max())
-            i_new = self._add_node(x_new, parent, float(through[parent_pos]), lb)
-            c_new = self._cost[i_new]
+                lb = float((self._clr_lb[:n] - lipschitz * d_new).max())
+            i_new = self._add_node(x_new, parent, through[parent_pos], lb)
+            c_new = through[parent_pos]
+            costs = self._cost  # _add_node may have grown the arrays
 
             # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
-            c_via_all = c_new + c_edge
-            better = np.flatnonzero((c_via_all < self._cost[near] - 1e-12) & (near != parent))
-            for pos in better:  # candidates chosen in one vectorised test; re-tested as costs shift
-                j = int(near[pos])
+            for pos, j in enumerate(near):
+                if j == parent:
+                    continue
                 c_via = c_new + c_edge[pos]
-                if c_via < self._cost[j] - 1e-12:
+                if c_via < costs[j] - 1e-12:  # the cost re-read: an earlier rewire may have lowered it
                     ok = checked.get(j)
                     if ok is None:
                         ok = motion_ok(x_new, self._X[j])
@@ -669,7 +832,7 @@ class APFRRTstar(ob.Planner):
                         self._children[i_new].append(j)
                         self._parent[j] = i_new
                         sub = self._subtree(j)
-                        self._cost[sub] += c_via - self._cost[j]
+                        costs[sub] += c_via - costs[j]
 
             ok, dg = satisfied(x_new)
             if ok:

@@ -117,6 +117,11 @@ class SpaceMetric:
         # fast path: one Euclidean block with weight 1
         self._plain = len(blocks) == 1 and not blocks[0].circular and blocks[0].weight == 1.0
 
+    @property
+    def euclidean(self) -> bool:
+        """True for one real-vector block of unit weight: the metric is the plain Euclidean distance."""
+        return self._plain
+
     # ------------------------------------------------------------------ conversion
     def to_array(self, state: ob.State) -> np.ndarray:
         """``(d,)`` flat coordinates of an OMPL state (angles in ``[-pi, pi)``)."""

@@ -6,6 +6,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import tools as ot
@@ -358,3 +360,96 @@ def test_settings_are_validated_with_the_field_named():
     assert p.settings.goal_bias == 0.1
     with pytest.raises(ValueError, match="goal_bias"):
         p.goal_bias = -0.1
+
+
+class DiscsWithin(Discs):
+    """Discs that also answer ``clearance_within`` (the cut-off query the planner prefers)."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.within_calls = 0
+
+    def clearance_within(self, v, cutoff):
+        self.within_calls += 1
+        d, u = self.clearance_and_direction(v)
+        return (d, u) if d <= cutoff else (d, None)
+
+
+@pytest.mark.parametrize("rewire, repulsion, max_repulsion, goal_bias, min_separation",
+                         [("knearest", "full", None, 0.3, 0.05), ("radius", "sideways", 1.0, 0.05, 0.05),
+                          ("knearest", "sideways", None, 0.5, 0.0)])
+def test_loop_shortcuts_give_the_same_tree(monkeypatch, rewire, repulsion, max_repulsion, goal_bias,
+                                           min_separation):
+    """Float steering on the plane, the tracked goal-nearest node with remembered failures and
+    clearance_within change the speed, not the tree."""
+    f = forest(seed=8, n=45)
+    # plus a disc just before the goal: steps toward it are deflected, so a goal step that succeeds
+    # need not bring the tree nearer the goal (the remembered failures must be real failures)
+    ch = DiscsWithin(np.vstack([f.c, [[93.0, 93.0]]]), np.r_[f.r, 3.0])
+
+    def run(shortcuts, seed):
+        monkeypatch.setattr(APFRRTstar, "_shortcuts", shortcuts)
+        ss = setup(ch)
+        p = APFRRTstar(ss.getSpaceInformation(), seed=seed, obstacle_info=ch, k_rep=8.0, influence_range=6.0,
+                       rewire=rewire, repulsion=repulsion, max_repulsion=max_repulsion, goal_bias=goal_bias,
+                       clearance_lipschitz=1.0, max_iterations=600)
+        p._set(min_separation=min_separation)  # 0: a repelled step may land on an existing node
+        ss.setPlanner(p)
+        ss.solve(60.0)
+        return p
+
+    for seed in (1, 2):
+        calls = ch.within_calls
+        fast = run(True, seed)
+        assert ch.within_calls > calls  # the cut-off query was used ...
+        calls = ch.within_calls
+        ref = run(False, seed)
+        assert ch.within_calls == calls  # ... and only with the shortcuts on
+        a, b = fast.tree(), ref.tree()
+        np.testing.assert_allclose(a.states, b.states, atol=1e-12)
+        np.testing.assert_allclose(a.costs, b.costs, atol=1e-9)
+        # the same parents, but for exact ties (two nodes on one spot): rounding may pick either
+        for i in np.flatnonzero(a.parents != b.parents):
+            pa, pb = a.parents[i], b.parents[i]
+            via = [a.costs[q] + np.linalg.norm(a.states[i] - a.states[q]) for q in (pa, pb)]
+            assert via[0] == pytest.approx(via[1], abs=1e-9)
+        np.testing.assert_array_equal(a.goal_nodes, b.goal_nodes)
+        assert (fast.iterations, fast.goal_samples) == (ref.iterations, ref.goal_samples)
+        # clearances agree wherever the field needs them (within R); beyond R only a bound is known
+        inside = b.clearances <= 6.0
+        np.testing.assert_allclose(a.clearances[inside], b.clearances[inside], atol=1e-12)
+
+
+def _planner_on_plane(ch, seed=1, **kw):
+    ss = setup(ch)
+    p = APFRRTstar(ss.getSpaceInformation(), seed=seed, obstacle_info=ch, **kw)
+    ss.setPlanner(p)
+    ss.setup()
+    p._metric = SpaceMetric(ss.getStateSpace())
+    return ss, p
+
+
+@settings(max_examples=80)
+@given(st.tuples(st.floats(0, 100), st.floats(0, 100)), st.tuples(st.floats(-20, 120), st.floats(-20, 120)),
+       st.sampled_from(["full", "sideways"]), st.sampled_from([None, 0.5, 2.0]), st.booleans(),
+       st.floats(0.5, 20.0))
+def test_plane_steering_matches_the_generic_steering(x_near, x_rand, repulsion, max_repulsion, goal_sample, k_rep):
+    ch = Discs([[50.0, 50.0], [20.0, 70.0]], [6.0, 3.0])
+    ss, p = _planner_on_plane(ch, k_rep=k_rep, influence_range=8.0, repulsion=repulsion, max_repulsion=max_repulsion)
+    p._add_node(np.array(x_near), -1, 0.0)
+    x_rand = np.clip(np.array(x_rand), 0.0, 100.0) if goal_sample else np.array(x_rand)
+    a, rep_a = p._apf_point(p._X[0], 0, x_rand, goal_sample)
+    b, rep_b, step = p._apf_point_plane(p._X[0], 0, x_rand, goal_sample)
+    assert rep_a == rep_b
+    np.testing.assert_allclose(b, a, atol=1e-9)
+    assert step == pytest.approx(float(np.linalg.norm(a - p._X[0])), abs=1e-9)
+
+
+def test_uniform_stream_is_the_generators_own_sequence():
+    ss, p = _planner_on_plane(forest(), seed=11)
+    stream = p._uniform_stream()
+    got = [next(stream) for _ in range(600)]  # across more than one block
+    np.testing.assert_array_equal(got, np.random.default_rng(11).random(600))
+    assert p._uniform_stream() is stream  # kept between solve calls
+    p.reseed(11)
+    assert next(p._uniform_stream()) == got[0]

@@ -164,3 +164,27 @@ def test_cli_no_path_found_exits_1(tmp_path, capsys):
     assert rc == 1
     assert "no path found" in capsys.readouterr().err
     assert json.loads((tmp_path / "out" / "plan.json").read_text())["plan"]["solved"] is False
+
+
+@pytest.mark.parametrize("name, n_twins, seeds, iters", [("table1", 4, (1, 2, 3), None), ("paper-plant", 0, (1,), 250)])
+def test_apf_loop_shortcuts_give_the_same_tree_on_the_scenarios(monkeypatch, name, n_twins, seeds, iters):
+    """The point robot's float checker paths and the planner's shortcuts (ompl_planners.APFRRTstar._shortcuts)
+    leave the tree as the plain loop grows it: states, costs and the first solution (parents up to exact ties)."""
+    from ompl_planners import APFRRTstar
+
+    sc = load_scenario(name)
+    prob = build_problem(sc, n_twins=n_twins)
+    for seed in seeds:
+        trees = []
+        for shortcuts in (True, False):
+            monkeypatch.setattr(APFRRTstar, "_shortcuts", shortcuts)
+            r = plan(sc, "apfrrtstar", time_limit=60, seed=seed, stop_at_first=True, problem=prob,
+                     max_iterations=iters)
+            trees.append((r.tree, r.iterations, r.first_cost))
+        (a, ia, ca), (b, ib, cb) = trees
+        assert ia == ib and (ca is None) == (cb is None) and (ca is None or ca == pytest.approx(cb, abs=1e-9))
+        np.testing.assert_allclose(a.states, b.states, atol=1e-12)
+        np.testing.assert_allclose(a.costs, b.costs, atol=1e-9)
+        for i in np.flatnonzero(a.parents != b.parents):
+            via = [a.costs[q] + float(prob.metric.distance(a.states[i], a.states[q])) for q in (a.parents[i], b.parents[i])]
+            assert via[0] == pytest.approx(via[1], abs=1e-9)
