@@ -121,7 +121,8 @@ class APFRRTstarSettings:
         ``L`` such that ``|d(x) - d(y)| <= L dist(x, y)`` in the space's metric (1 for a point robot;
         ``max(1, max scale)`` for a formation pose space with the default weights), or ``None``.
         With it, a node whose clearance is provably above ``R`` (``max_j d_j - L dist(x, x_j)`` over
-        the nodes whose clearance is known) is never queried: the field is exactly zero there. Without it,
+        its neighbours ``x_j`` within one step, with ``d_j`` their known clearance or bound) is never
+        queried: the field is exactly zero there. Without it,
         ``clearance_and_direction`` is queried for every node the first time it is ``x_near``.
     """
 
@@ -483,7 +484,7 @@ class APFRRTstar(ob.Planner):
         ``R``, else a number above ``R`` (a lower bound when the obstacle information answers
         ``clearance_within``; kept in ``_clr_lb`` so the node is never asked again)."""
         d = self._clr[i]
-        if np.isnan(d):
+        if d != d:  # NaN: not asked yet (np.isnan costs ~0.5 us on a scalar)
             within = getattr(self.obstacle_info, "clearance_within", None) if self._shortcuts else None
             if within is not None:  # one query that skips what lies beyond R
                 d, u = within(self._X[i], self.settings.influence_range)
@@ -491,7 +492,7 @@ class APFRRTstar(ob.Planner):
                 self._clr_lb[i] = d
                 if u is not None:
                     self._clr[i] = d
-                    self._dir[i] = np.asarray(u, dtype=float)[:2]
+                    self._dir[i, 0], self._dir[i, 1] = float(u[0]), float(u[1])
                 return d
             cheap = getattr(self.obstacle_info, "clearance", None)
             if cheap is not None:  # the distance alone is cheaper; the direction only matters within R
@@ -658,9 +659,10 @@ class APFRRTstar(ob.Planner):
         check_vectors = getattr(mv, "check_vectors", None)
 
         def motion_ok(a: np.ndarray, b: np.ndarray) -> bool:
-            if check_vectors is not None:
-                return bool(check_vectors(a, b))
             return bool(si.checkMotion(m.to_state(a, scratch_a), m.to_state(b, scratch_b)))
+
+        if check_vectors is not None:
+            motion_ok = check_vectors  # noqa: F811 (returns a bool; no wrapper call per edge)
 
         def edge_costs(sources: np.ndarray, x: np.ndarray) -> np.ndarray:
             if path_length:
@@ -783,16 +785,17 @@ class APFRRTstar(ob.Planner):
             if knearest:
                 # the k nearest, of those closer than one step (as OMPL's RRT*: no longer edge)
                 k = min(n, int(math.ceil(k_rrt * math.log(card))))
-                near = np.flatnonzero(d_new < rho)
+                near = (d_new < rho).nonzero()[0]
                 if len(near) > k:
                     near = near[np.argpartition(d_new[near], k - 1)[:k]]
             else:
                 r = min(rho, r_rrt * (math.log(card) / card) ** (1.0 / dim))
-                near = np.flatnonzero(d_new <= r)
+                near = (d_new <= r).nonzero()[0]
             near = near.tolist()
             if i_near not in near:
                 near.append(i_near)
-            c_edge = d_new[near].tolist() if path_length else edge_costs(self._X[near], x_new).tolist()
+            d_near = d_new[near].tolist()
+            c_edge = d_near if path_length else edge_costs(self._X[near], x_new).tolist()
             costs = self._cost
             c_near = costs[near].tolist()
 
@@ -810,8 +813,9 @@ class APFRRTstar(ob.Planner):
             parent = near[parent_pos]
             lb = -math.inf
             if lipschitz is not None:
-                # best bound from every node's known clearance (one pass over d_new, already computed)
-                lb = float((self._clr_lb[:n] - lipschitz * d_new).max())
+                # best bound from the neighbours' known clearances (within one step: the bound from a
+                # farther node is rarely better, and a pass over every node costs more than it saves)
+                lb = max(b - lipschitz * e for b, e in zip(self._clr_lb[near].tolist(), d_near))
             i_new = self._add_node(x_new, parent, through[parent_pos], lb)
             c_new = through[parent_pos]
             costs = self._cost  # _add_node may have grown the arrays
