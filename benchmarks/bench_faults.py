@@ -14,9 +14,9 @@ promoted follower, added edges, re-designed margin, verification.
 Target (issue 8): reaches the goal with no collision for message loss <= 10 %, delay <= 2 steps, and
 the loss of any one follower.
 
-Run: ``.venv/bin/python benchmarks/bench_faults.py [--planner rrtconnect] [--path WAYPOINTS.npy]
-[--loss-times 45,140] [--seeds 1] [--workers 2] [--json out.json]``. APF-RRT* (the scenario's planner) did
-not solve paper-plant within its time limit when this was written, so RRTConnect is the default.
+Run: ``.venv/bin/python benchmarks/bench_faults.py [--planner apfrrtstar] [--path WAYPOINTS.npy]
+[--loss-times 45,140] [--seeds 1] [--workers 2] [--json out.json]``. The default planner is the scenario's,
+APF-RRT*, with its seed (RRT-Connect often returns only an approximate path on paper-plant).
 """
 
 from __future__ import annotations
@@ -106,12 +106,10 @@ def jobs(smoothed: np.ndarray, loss_times: list[float], seeds: int) -> list[tupl
         for d in DELAYS:
             out.append((f"delay {d} steps" + (f" seed {seed}" if seeds > 1 else ""),
                         {"message_delay": d, "seed": seed}, smoothed))
-    for d in (1, 2):   # the followers' stale-message alignment off: what it buys
-        out.append((f"delay {d} steps, unaligned", {"message_delay": d, "simulation": {"prediction_horizon": 0.0}},
-                    smoothed))
-    for d in (1, 2):   # a degraded mode: the reference timed at 40 % of v_max instead of 80 %
-        out.append((f"delay {d} steps, 40 % speed", {"message_delay": d, "simulation": {"reference_speed": 0.4}},
-                    smoothed))
+    for mode in ("own-motion", "none"):   # what bringing stale messages up to date with the reference buys
+        for d in (1, 2):
+            out.append((f"delay {d} steps, {mode}", {"message_delay": d, "simulation": {"message_prediction": mode}},
+                        smoothed))
     for loss_time in loss_times:
         for r in range(7):
             out.append((f"robot {r} lost at {loss_time:g} s", {"robot_loss": ((r, loss_time),)}, smoothed))
@@ -135,7 +133,7 @@ def fmt(v, spec=".3f"):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--planner", default="rrtconnect", help="planner for the one plan (default rrtconnect)")
+    ap.add_argument("--planner", default="apfrrtstar", help="planner for the one plan (default apfrrtstar)")
     ap.add_argument("--plan-time", type=float, default=None, help="planner time limit [s]")
     ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) instead of planning")
     ap.add_argument("--loss-times", default="45,140",

@@ -24,7 +24,10 @@ The scenario's ``faults`` section (:class:`formplan.scenario.FaultsSpec`) become
   a control-barrier-function filter around them: with ``h = |p - c| - (R + R_c + margin)`` the
   approach speed is bounded, ``n . v >= -gain h``; the part of the command removed is turned into
   motion along the disc's tangent, so a robot directly behind a lost one slides round it instead of
-  stopping. Robots far from every lost robot are untouched.
+  stopping. Robots far from every lost robot are untouched. From the first loss on, the running
+  robots also pass a mutual barrier (:func:`keep_apart`): robots that swerve round a lost one, or
+  whose targets move when the structure changes, must not run into each other. It acts only just
+  before contact, so it is off in normal flight.
 
 Randomness: one :class:`numpy.random.SeedSequence` from ``seed`` spawns independent generators for
 the links and for the detectors, apart from the detectors' Poisson generator, so adding a fault
@@ -108,6 +111,12 @@ class FaultSettings:
         ``gain`` [1/s] of the barrier filter around lost robots (:func:`avoid_discs`).
     avoid_margin:
         Clearance kept from a lost robot's sphere beyond contact [m].
+    keep_apart_margin:
+        Gap kept between two running robots' spheres [m] by :func:`keep_apart`, the last line of
+        defence when a fault pushes robots out of shape (paper-plant's formation keeps 0.19 m).
+    keep_apart_gain:
+        ``gain`` [1/s] of :func:`keep_apart`: two robots may close in at most ``gain`` times their gap
+        beyond the margin, so a high gain acts only just before contact (``gain * dt < 1``).
     recovery_margin:
         Normalised stress margin a recovery adds edges to reach (see :func:`reconfigure`; paper-plant's
         fault-free design has 0.37).
@@ -122,6 +131,8 @@ class FaultSettings:
     detection_delay: float = 0.5
     avoid_gain: float = 1.0
     avoid_margin: float = 0.1
+    keep_apart_margin: float = 0.05
+    keep_apart_gain: float = 10.0
     recovery_margin: float = 0.3
 
     def __post_init__(self) -> None:
@@ -131,12 +142,14 @@ class FaultSettings:
                 raise FaultError(f"faults.{name}: must be a probability in [0, 1), got {v!r}")
         if not (isinstance(self.message_delay, (int, np.integer)) and self.message_delay >= 0):
             raise FaultError(f"faults.message_delay: must be an integer number of steps >= 0, got {self.message_delay!r}")
-        for name in ("detector_noise", "detection_delay", "avoid_margin", "recovery_margin"):
+        for name in ("detector_noise", "detection_delay", "avoid_margin", "keep_apart_margin", "recovery_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise FaultError(f"faults.{name}: must be a finite number >= 0, got {v!r}")
-        if not (isinstance(self.avoid_gain, (int, float)) and math.isfinite(self.avoid_gain) and self.avoid_gain > 0):
-            raise FaultError(f"faults.avoid_gain: must be positive [1/s], got {self.avoid_gain!r}")
+        for name in ("avoid_gain", "keep_apart_gain"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise FaultError(f"faults.{name}: must be positive [1/s], got {v!r}")
         losses = tuple(x if isinstance(x, RobotLoss) else RobotLoss(int(x[0]), float(x[1])) for x in self.robot_loss)
         robots = [x.robot for x in losses]
         if len(set(robots)) != len(robots):
@@ -180,6 +193,7 @@ class FaultSettings:
                 "robot_loss": [{"robot": x.robot, "time_s": x.time} for x in self.robot_loss],
                 "seed": self.seed, "detection_delay_s": self.detection_delay,
                 "avoid_gain_per_s": self.avoid_gain, "avoid_margin_m": self.avoid_margin,
+                "keep_apart_margin_m": self.keep_apart_margin, "keep_apart_gain_per_s": self.keep_apart_gain,
                 "recovery_margin": self.recovery_margin}
 
 
@@ -228,7 +242,7 @@ class MessageChannel:
             self._up = np.ones(n_links, bool)
 
     def exchange(self, buffer: MessageBuffer, index: np.ndarray, p: np.ndarray, v: np.ndarray, t: float,
-                 alive: np.ndarray, slow: tuple[MessageBuffer, np.ndarray] | None = None) -> None:
+                 alive: np.ndarray) -> None:
         """One exchange: every live robot sends ``(p, v)`` (original indices, ``(n, 2)``); due messages arrive.
 
         Parameters
@@ -239,33 +253,23 @@ class MessageChannel:
             ``(n_team,)`` original index of each local robot.
         alive:
             ``(n,)`` robots still running (dead robots send nothing).
-        slow:
-            ``(buffer2, v_slow)``: a second buffer over the same links that receives, with the same
-            delivery, each sender's low-passed velocity ``v_slow`` ``(n, 2)`` (the message's second
-            velocity field, used to extrapolate it).
         """
-        self._queue.append((p.copy(), v.copy(), float(t), alive.copy(),
-                            None if slow is None else slow[1].copy()))
+        self._queue.append((p.copy(), v.copy(), float(t), alive.copy()))
         if self._up is None or len(self._up) != buffer.n_links:
             self.begin_step(buffer.n_links)
         self.sent += buffer.n_links
         if len(self._queue) <= self.lag:           # nothing sent long enough ago has arrived yet
             return
-        ps, vs, ts, alive_then, ss = self._queue[0]
+        ps, vs, ts, alive_then = self._queue[0]
         src = index[buffer.sender]
         ok = self._up & alive_then[src]
         self.delivered += int(ok.sum())
         if ok.all():
             buffer.deliver(slice(None), ps[src], vs[src], np.full(buffer.n_links, ts))
-            if slow is not None:
-                slow[0].deliver(slice(None), ps[src], ss[src], np.full(buffer.n_links, ts))
         elif ok.any():
             buffer.deliver(ok, ps[src[ok]], vs[src[ok]], np.full(int(ok.sum()), ts))
-            if slow is not None:
-                slow[0].deliver(ok, ps[src[ok]], ss[src[ok]], np.full(int(ok.sum()), ts))
 
-    def handshake(self, buffer: MessageBuffer, index: np.ndarray, p: np.ndarray, v: np.ndarray, t: float,
-                  slow: tuple[MessageBuffer, np.ndarray] | None = None) -> None:
+    def handshake(self, buffer: MessageBuffer, index: np.ndarray, p: np.ndarray, v: np.ndarray, t: float) -> None:
         """Fill every link that never delivered with the oldest message in flight (or the current state).
 
         The first exchange of a (re)configured graph is acknowledged: a follower must hear every
@@ -275,14 +279,11 @@ class MessageChannel:
         if not empty.any():
             return
         if self._queue:
-            ps, vs, ts, _, ss = self._queue[0]
+            ps, vs, ts, _ = self._queue[0]
         else:
-            ps, vs, ts, ss = p, v, float(t), None
+            ps, vs, ts = p, v, float(t)
         src = index[buffer.sender[empty]]
         buffer.deliver(empty, ps[src], vs[src], np.full(int(empty.sum()), ts))
-        if slow is not None:
-            ss = slow[1] if ss is None else ss
-            slow[0].deliver(empty, ps[src], ss[src], np.full(int(empty.sum()), ts))
 
 
 def carry_over(old: MessageBuffer, old_index: np.ndarray, new: MessageBuffer, new_index: np.ndarray) -> None:
@@ -479,6 +480,54 @@ def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.nda
         dist = np.hypot(d[:, 0], d[:, 1])
         nrm = d / np.maximum(dist, 1e-9)[:, None]
         v, act = barrier(v, nrm, dist - (radius + rc + margin), gain, moving)
+        touched |= act
+    return v, touched
+
+
+def keep_apart(p: np.ndarray, v: np.ndarray, radius: float, margin: float, gain: float,
+               moving: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Mutual barrier filter between running robots, see :func:`barrier`.
+
+    For robots ``i`` and ``j`` the barrier is ``h = |p_i - p_j| - (2 radius + margin)`` and each takes
+    half of it (``share = 1/2``). Each pass filters every robot against its nearest running neighbour
+    (then the next nearest, ...), all robots at once. It acts only when two robots come within
+    ``margin`` plus what they close in ``1 / gain`` seconds of contact, which a formation in shape never does.
+
+    Parameters
+    ----------
+    p, v:
+        ``(n, 2)`` positions [m] and commands [m/s].
+    radius:
+        The robots' radius [m].
+    margin:
+        Gap kept between two spheres [m].
+    gain:
+        Barrier gain [1/s].
+    moving:
+        ``(n,)`` robots that run (the others are neither filtered nor kept from: :func:`avoid_discs`).
+    passes:
+        Neighbours per robot considered, nearest first.
+
+    Returns
+    -------
+    ``(n, 2)`` filtered commands and ``(n,)`` True where the filter changed a command.
+    """
+    moving = np.asarray(moving, bool)
+    touched = np.zeros(len(v), bool)
+    if moving.sum() < 2:
+        return v, touched
+    d = p[:, None, :] - p[None, :, :]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    dist[~moving[:, None] | ~moving[None, :]] = np.inf
+    np.fill_diagonal(dist, np.inf)
+    order = np.argsort(dist, axis=1)
+    rows = np.arange(len(p))
+    for k in range(min(passes, int(moving.sum()) - 1)):
+        j = order[:, k]
+        dj = dist[rows, j]
+        nrm = d[rows, j] / np.maximum(dj, 1e-9)[:, None]
+        v, act = barrier(v, nrm, dj - (2.0 * radius + margin), gain, moving & np.isfinite(dj), share=0.5,
+                         slide=False)
         touched |= act
     return v, touched
 

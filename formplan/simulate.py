@@ -46,8 +46,8 @@ with four hooks: robot-loss events and their detection at the top of the step (r
 structure: graph, leaders, verified stress, follower law, MPC leader set), the neighbour messages
 through a lossy, delayed :class:`~formplan.faults.MessageChannel`, a barrier filter that stops dead
 robots and steers the others round them, and corrupted or missing detector readings fed to the
-estimator with per-robot exposure. Followers align a stale message with their own position at its
-stamp (:meth:`NeighbourFollowers._aligned`). Without faults the loop is the fault-free loop, bit for bit.
+estimator with per-robot exposure. Followers bring a stale message up to date with the mission
+reference's change since its stamp (:meth:`NeighbourFollowers._aligned`). Without faults the loop is the fault-free loop, bit for bit.
 
 Metrics (DESIGN.md, one definition everywhere)
 ----------------------------------------------
@@ -93,6 +93,9 @@ __all__ = [
     "compute_metrics",
     "simulate",
 ]
+
+
+MESSAGE_PREDICTIONS = ("reference", "own-motion", "none")
 
 
 class SimulationError(FormplanError, ValueError):
@@ -151,10 +154,15 @@ class SimulationSettings:
         cause 0.4 m errors in turns (measured); 4 exchanges (80 Hz messaging) bring that under 0.1 m.
     follower_mode:
         ``"distributed"`` (neighbour messages only) or ``"centralised"`` (the reference solve).
+    message_prediction:
+        How a follower brings a neighbour's stale (delayed or lost-since) message up to its own clock
+        before eq. (5) uses it; only matters with message faults, see :meth:`NeighbourFollowers._aligned`.
+        ``"reference"`` (default): add the mission reference's change of that neighbour's target
+        position and velocity since the stamp; ``"own-motion"``: shift the neighbour's position by the
+        follower's own displacement since the stamp (velocities unchanged); ``"none"``: use it as is.
     prediction_horizon:
-        A follower compares a neighbour's last (delayed or stale) message with its own position at the
-        message's stamp, at most this many seconds back [s] (0 disables). Only matters with message
-        faults; see :meth:`NeighbourFollowers._aligned`.
+        ``"own-motion"`` only: how far back a follower keeps its own positions [s]; older stamps are
+        clipped to it.
     mpc_q_track, mpc_r_rate, mpc_terminal_weight, mpc_accel_factor:
         MPC tracking weight, input-rate weight, terminal multiplier, and its acceleration bound as a
         multiple of ``a_max`` (the reference is timed at ``reference_speed * a_max``; the rest lets the
@@ -187,12 +195,14 @@ class SimulationSettings:
     mpc_terminal_weight: float = 1.0
     mpc_accel_factor: float = 2.0
     follower_mode: str = "distributed"
+    message_prediction: str = "reference"
     prediction_horizon: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("speed_limits", "robot_radius", "seed", "horizon", "message_rounds", "follower_mode"):
+            if f.name in ("speed_limits", "robot_radius", "seed", "horizon", "message_rounds", "follower_mode",
+                          "message_prediction"):
                 continue
             if f.name in ("mpc_r_rate",) and v == 0:
                 continue
@@ -214,6 +224,9 @@ class SimulationSettings:
             raise SimulationError(f"simulation.message_rounds: must be an integer >= 1, got {self.message_rounds!r}")
         if self.follower_mode not in ("distributed", "centralised"):
             raise SimulationError(f"simulation.follower_mode: expected 'distributed' or 'centralised', got {self.follower_mode!r}")
+        if self.message_prediction not in MESSAGE_PREDICTIONS:
+            raise SimulationError(f"simulation.message_prediction: expected one of {', '.join(MESSAGE_PREDICTIONS)}, "
+                                  f"got {self.message_prediction!r}")
         if self.robot_radius is not None and not self.robot_radius > 0:
             raise SimulationError(f"simulation.robot_radius: must be positive, got {self.robot_radius}")
 
@@ -279,6 +292,11 @@ class FormationReference:
         """``(..., m, 2)`` target velocities ``A_dot r + b_dot`` [m/s]."""
         r = self.shape if indices is None else self.shape[np.asarray(indices)]
         return self.timed.target_velocities(self._tau(t), shape=r)
+
+    def targets_and_velocities(self, t, indices=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`targets` and :meth:`velocities` from one evaluation of the timed pose."""
+        r = self.shape if indices is None else self.shape[np.asarray(indices)]
+        return self.timed.targets_and_velocities(self._tau(t), shape=r)
 
     def centre(self, t) -> np.ndarray:
         """``(..., 2)`` ``b(t)`` [m]."""
@@ -715,7 +733,7 @@ class Simulator:
         self.leaders = (MPCLeaders if settings.speed_limits else ProportionalLeaders)(reference, formation, settings)
         self.detectors = Detectors(field, detector, seed=settings.seed)
         self.faults = _FaultStage(self, faults) if faults is not None and faults.any else None
-        self.followers = NeighbourFollowers(formation, omega, settings,
+        self.followers = NeighbourFollowers(formation, omega, settings, reference=reference,
                                             **(self.faults.follower_kwargs() if self.faults else {}))
         self.robots = SphericalRobots(self.radius, settings.motor_rate_max)
         if estimator_settings is False or not field.sources:
@@ -863,7 +881,7 @@ class _FaultStage:
         leaders = np.array(rc.leaders)
         if rc.design is not None:
             new = NeighbourFollowers(rc.formation, rc.design.omega, st, index=self.index, channel=self.channel,
-                                     alive=self.alive)
+                                     alive=self.alive, reference=sim.reference)
             carry_over(old.messages, old.index if old.index is not None else np.arange(len(p)), new.messages,
                        self.index)
         else:                                     # only leaders left: nobody runs eq. (5)
@@ -883,7 +901,7 @@ class _FaultStage:
         measured worse on paper-plant: the formation fought the walls of the passage, in-motion errors
         of 3-9 m; the lost robots are the only hazards the planned path does not know.)
         """
-        from formplan.faults import avoid_discs
+        from formplan.faults import avoid_discs, keep_apart
 
         v = v.copy()
         v[~self.alive] = 0.0
@@ -892,10 +910,12 @@ class _FaultStage:
         hit = np.zeros(len(v), bool)
         if self.stopped:
             v[:] = 0.0
-        elif self.lost:
+        elif self.lost:            # recovery mode: round the lost robots, and the running ones apart
             centres = np.array([self.log.lost_positions[i] for i in self.lost])
             v, hit = avoid_discs(p, v, centres, np.full(len(centres), R), R, s.avoid_margin, s.avoid_gain, self.alive)
+            v, apart = keep_apart(p, v, R, s.keep_apart_margin, s.keep_apart_gain, self.alive)
             v = _cap(v, sim.settings.v_max)
+            hit |= apart
         self._avoiding.append(int(hit.sum()))
         self._active.append(self.alive.copy())
         if self.channel is not None:
@@ -954,6 +974,9 @@ class NeighbourFollowers:
         A :class:`formplan.faults.MessageChannel` the messages go through (default: a perfect radio).
     alive:
         ``(n,)`` robots still running (shared with the simulator; only read with a channel).
+    reference:
+        The mission's timed reference (original robot indices), which every robot carries; used only to
+        bring stale messages up to date (``settings.message_prediction == "reference"``).
 
     Attributes
     ----------
@@ -962,7 +985,8 @@ class NeighbourFollowers:
     """
 
     def __init__(self, formation: Formation, omega: np.ndarray, settings: SimulationSettings,
-                 index: np.ndarray | None = None, channel=None, alive: np.ndarray | None = None) -> None:
+                 index: np.ndarray | None = None, channel=None, alive: np.ndarray | None = None,
+                 reference: FormationReference | None = None) -> None:
         self.law = FollowerLaw(formation, omega, gain=settings.gain, relaxation=_sweep_relaxation(formation, omega))
         self.messages = self.law.new_buffer()
         self.rounds = settings.message_rounds
@@ -971,11 +995,18 @@ class NeighbourFollowers:
         self.robots = self.law.followers if self.index is None else self.index[self.law.followers]
         self.channel = channel
         self.alive = alive
+        self.prediction = settings.message_prediction if reference is not None or \
+            settings.message_prediction != "reference" else "none"
+        self.reference = reference
         self.prediction_horizon = settings.prediction_horizon
         self._view = self.law.new_buffer()
         self._dt = settings.dt
         self._steps = int(math.ceil(settings.prediction_horizon / settings.dt)) + 2
         self._history: np.ndarray | None = None
+        self._ref_times = np.full(self._steps, np.nan)      # ring of the reference at the last step times
+        self._ref_now: tuple[np.ndarray, np.ndarray] | None = None
+        self._ref_pv: np.ndarray | None = None
+        self._v_ref_prev: np.ndarray | None = None
         self._t0 = 0.0
 
     def __call__(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -986,6 +1017,7 @@ class NeighbourFollowers:
         if self.centralised:
             return law.centralised(p, v[law.leaders])
         v = v.copy()
+        self._warm_start(t, v, law.followers)
         for _ in range(self.rounds):
             self.messages.broadcast(p, v, t)
             v[law.followers] = law.distributed(p, self.messages, v[law.followers])
@@ -999,6 +1031,7 @@ class NeighbourFollowers:
             return law.centralised(p_team, v[idx[law.leaders]])
         v = v.copy()
         rows = self.robots
+        self._warm_start(t, v, rows)
         if self.channel is None:
             for _ in range(self.rounds):
                 self.messages.broadcast(p_team, v[idx], t)
@@ -1006,12 +1039,55 @@ class NeighbourFollowers:
             return v[rows]
         alive = np.ones(len(p), bool) if self.alive is None else self.alive
         self.channel.begin_step(self.messages.n_links)
-        self._remember(t, p)
+        if self.prediction == "own-motion":
+            self._remember(t, p)
         for _ in range(self.rounds):
             self.channel.exchange(self.messages, idx, p, v, t, alive)
             self.channel.handshake(self.messages, idx, p, v, t)
             v[rows] = law.distributed(p_team, self._aligned(t, p_team), v[rows])
         return v[rows]
+
+    def _warm_start(self, t: float, v: np.ndarray, rows: np.ndarray) -> None:
+        """Start this step's sweeps from each follower's last command plus its reference's velocity change since.
+
+        A follower's own row of ``v`` is the command it computed one step ago; the sweeps of eq. (5)
+        only contract its error by ``jacobi_radius ** rounds`` per step, so in an accelerating
+        reference the velocities would lag by a few steps' worth of the change. Each follower carries
+        the reference and knows its own place in it, so it adds ``pdot*_i(t) - pdot*_i(t - dt)``
+        (``message_prediction == "reference"`` only; the paper's law is ``"none"``).
+        """
+        if self.prediction != "reference":
+            return
+        self._remember_reference(t)
+        now = self._ref_now[:, 2:]
+        if self._v_ref_prev is not None:
+            v[rows] += now[rows] - self._v_ref_prev[rows]
+        self._v_ref_prev = now
+
+    def _remember_reference(self, t: float) -> None:
+        """Evaluate every robot's reference target and velocity at this step's time, once, into a ring.
+
+        Message stamps are times of earlier exchanges, i.e. step times, so a stale message's stamp is
+        found in the ring of the last ``prediction_horizon`` seconds; older stamps are evaluated directly.
+        """
+        pv = np.concatenate(self.reference.targets_and_velocities(t), axis=-1)   # (n, 4)
+        if self._ref_pv is None:
+            self._ref_pv = np.zeros((self._steps,) + pv.shape)
+            self._t0 = t
+        k = int(self._slot(t))
+        self._ref_pv[k] = pv
+        self._ref_times[k] = t
+        self._ref_now = pv
+
+    def _reference_then(self, stamp: np.ndarray) -> np.ndarray:
+        """``(links, n, 4)``-indexable reference ``[p*, pdot*]`` at each stamp: ``(len(stamp), n, 4)``."""
+        k = self._slot(stamp)
+        out = self._ref_pv[k]
+        miss = self._ref_times[k] != stamp
+        if miss.any():
+            ts = stamp[miss]
+            out[miss] = np.concatenate(self.reference.targets_and_velocities(ts), axis=-1)
+        return out
 
     def _remember(self, t: float, p: np.ndarray) -> None:
         """Keep the robots' own positions of the last ``prediction_horizon`` seconds (each knows its past)."""
@@ -1025,29 +1101,50 @@ class NeighbourFollowers:
         return np.rint((np.asarray(t) - self._t0) / self._dt).astype(np.int64) % self._steps
 
     def _aligned(self, t: float, p_team: np.ndarray):
-        """The messages as each follower uses them: old positions compared with its own at the same time.
+        """The messages as each follower uses them: a stale message brought up to the follower's clock.
 
         Messages are time-stamped. A delayed or stale message, used as is, compares the follower's
-        position *now* with the neighbour's position ``age`` seconds ago: a moving formation then
+        position and velocity *now* with the neighbour's ``age`` seconds ago: a moving formation then
         looks ``age * v`` out of shape, and eq. (5) amplifies that through the followers' coupling by
-        up to ``1 / mu_min`` of ``D^-1 Omega_ff`` (measured on paper-plant: 0.84 m of error per 0.05 s
-        of delay at 0.8 m/s, and robots touching at two steps). So each follower shifts a neighbour's
-        last position by its *own* displacement since the message's stamp (from its own position
-        record, at most ``prediction_horizon`` seconds back): eq. (5) then sees the formation's true
-        shape error at the stamp, only late, and the lag is no longer amplified. (Extrapolating with
-        the velocities instead couples the exchanges and diverges at two steps of delay, measured.)
+        up to ``1 / mu_min`` of ``D^-1 Omega_ff`` (paper-plant, unaligned: 0.84 m of error per 0.05 s
+        of delay at 0.8 m/s). Worse, the stale velocities close a delayed loop through the neighbours
+        (a neutral delay system: ``v(t) = (I - D^-1 Omega_ff) v(t - age) + ...``) that rings at every
+        change of speed.
+
+        ``"reference"``: every robot carries the mission's timed reference (it is uploaded before the
+        mission, like the leaders' MPC's), so a follower adds to neighbour ``j``'s message the change
+        of ``j``'s target since the stamp, ``p*_j(t) - p*_j(s)`` and ``pdot*_j(t) - pdot*_j(s)``. The
+        correction depends on time only, never on a state, so it adds no feedback loop: what stays
+        delayed is only the team's deviation from the reference, which is small. If the team tracked
+        the reference exactly, the corrected message would be the neighbour's current state.
+        (Measured on paper-plant: in-motion error peaks 0.07 / 0.11 m at one / two steps of delay,
+        against 0.53 / 1.14 m with ``"own-motion"``.)
+
+        ``"own-motion"``: a follower shifts a neighbour's last position by its *own* displacement since
+        the stamp (from its own record, at most ``prediction_horizon`` seconds back), so eq. (5) sees
+        the formation's shape error at the stamp; velocities stay stale. (Using its own velocity
+        change for the velocities too gives a delayed Richardson iteration that diverges for
+        ``mu_max`` above ~0.35.)
+
         Fresh messages (age 0) are used unchanged, so a fault-free run is not affected.
         """
         m = self.messages
-        if self.prediction_horizon <= 0:
+        if self.prediction == "none":
             return m
         stale = m.stamp < t
         if not stale.any():
             return m
-        stamp = np.maximum(m.stamp, t - self.prediction_horizon)
         idx = np.arange(len(p_team)) if self.index is None else self.index
-        then = self._history[self._slot(stamp), idx[m.receiver]]          # (links, 2) own position at the stamp
         view = self._view
+        if self.prediction == "reference":
+            snd = idx[m.sender]
+            links = np.arange(len(snd))
+            change = self._ref_now[snd] - self._reference_then(m.stamp)[links, snd]   # (links, 4)
+            view.position = m.position + change[:, :2]
+            view.velocity = m.velocity + change[:, 2:]
+            return view
+        stamp = np.maximum(m.stamp, t - self.prediction_horizon)
+        then = self._history[self._slot(stamp), idx[m.receiver]]          # (links, 2) own position at the stamp
         view.position = m.position + (p_team[m.receiver] - then)
         view.velocity = m.velocity
         return view

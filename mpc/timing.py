@@ -264,6 +264,15 @@ class TimedReference:
         r = self._shape(indices, shape)
         return np.einsum("...ij,nj->...ni", self.A_dot(t), r) + self.b_dot(t)[..., None, :]
 
+    def targets_and_velocities(self, t, indices=None, shape: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`targets` and :meth:`target_velocities` together, from one evaluation of the pose and its rate."""
+        r = self._shape(indices, shape)
+        y, yd = self._eval(t, 0), self._eval(t, 1)
+        A = shape_matrix(y[..., 2], y[..., 3], y[..., 4])
+        A_dot = _shape_matrix_rate(y[..., 2], yd[..., 2], y[..., 3], yd[..., 3], y[..., 4], yd[..., 4])
+        return (np.einsum("...ij,nj->...ni", A, r) + y[..., None, :2],
+                np.einsum("...ij,nj->...ni", A_dot, r) + yd[..., None, :2])
+
     def speed_limit(self, t) -> np.ndarray:
         """Time-varying speed limit for any robot at times ``t`` [m/s].
 

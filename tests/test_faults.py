@@ -149,13 +149,45 @@ def test_error_grows_with_message_delay():
     assert err[0] < err[1] < err[2]
 
 
-def test_aligning_stale_messages_removes_the_amplified_lag():
-    """Unaligned, a one-step delay is amplified by the followers' coupling into a large steady lag."""
-    aligned = _run(FaultSettings(message_delay=1), path=STRAIGHT)
-    raw = _run(FaultSettings(message_delay=1), path=STRAIGHT, prediction_horizon=0.0)
-    cruise = (aligned.t > 16.0) & (aligned.t < aligned.reference_end_s - 3.0)
-    assert raw.error_max[cruise].mean() > 0.3
-    assert aligned.error_max[cruise].mean() < 0.1 * raw.error_max[cruise].mean()
+def test_stale_messages_brought_up_to_date_remove_the_amplified_lag():
+    """Used as they are, one step of delay is amplified by the followers' coupling into a large steady lag;
+    shifted by the follower's own motion most of it goes; brought up to date with the reference, the
+    delayed run tracks like the fault-free one."""
+    fresh = _run(None, path=STRAIGHT)
+    runs = {mode: _run(FaultSettings(message_delay=1), path=STRAIGHT, message_prediction=mode)
+            for mode in ("none", "own-motion", "reference")}
+    cruise = (fresh.t > 16.0) & (fresh.t < fresh.reference_end_s - 3.0)
+    err = {mode: r.error_max[cruise].mean() for mode, r in runs.items()}
+    assert err["none"] > 0.3
+    assert err["own-motion"] < 0.1 * err["none"]
+    assert err["reference"] < err["own-motion"]
+    assert err["reference"] < 2.0 * fresh.error_max[cruise].mean() + 1e-3
+
+
+def test_reference_prediction_is_exact_for_a_team_on_its_reference():
+    """Messages whose contents are the reference at their stamps become the reference now, for any age."""
+    from formplan.simulate import NeighbourFollowers
+
+    fm = zhao_seven_agent()
+    st = SimulationSettings(hold_time=1.0)
+    ref = time_reference(TURN, fm, st)
+    nf = NeighbourFollowers(fm, design_stress(fm).omega, st, reference=ref)
+    m = nf.messages
+    rng = np.random.default_rng(8)
+    for k in range(40):
+        t = 0.05 * k
+        nf._remember_reference(t)
+        if k < 30:
+            continue
+        ages = 0.05 * rng.integers(0, 35, m.n_links)         # some older than the ring, some fresh
+        stamps = t - ages
+        p_then, v_then = ref.targets_and_velocities(stamps)    # (links, n, 2)
+        rows = np.arange(m.n_links)
+        m.deliver(slice(None), p_then[rows, m.sender], v_then[rows, m.sender], stamps)
+        view = nf._aligned(t, ref.targets(t))
+        p_now, v_now = ref.targets_and_velocities(t)
+        np.testing.assert_allclose(view.position, p_now[m.sender], atol=1e-9)
+        np.testing.assert_allclose(view.velocity, v_now[m.sender], atol=1e-9)
 
 
 def test_dropout_removes_readings_not_dose():

@@ -212,6 +212,11 @@ def test_reference_is_eq4_and_its_derivatives_are_consistent():
     np.testing.assert_allclose(ref.A_dot(tm), fd_A, atol=1e-6)
     fd_p = (ref.targets(tm + eps) - ref.targets(tm - eps)) / (2 * eps)
     np.testing.assert_allclose(ref.target_velocities(tm), fd_p, atol=1e-6)
+    # The combined evaluation is the same two quantities, also outside the time range.
+    tt = np.r_[-1.0, t, ref.total_time + 5.0]
+    p_both, v_both = ref.targets_and_velocities(tt, indices=[1, 3])
+    np.testing.assert_allclose(p_both, ref.targets(tt, indices=[1, 3]), atol=1e-12)
+    np.testing.assert_allclose(v_both, ref.target_velocities(tt, indices=[1, 3]), atol=1e-12)
 
 
 def test_reference_holds_the_end_poses_outside_its_time_range():
