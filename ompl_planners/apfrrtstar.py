@@ -18,7 +18,8 @@ shortcuts that do not change the tree (``APFRRTstar._shortcuts``; the tests comp
 
 - on the plane ``R^2`` the nodes are also kept as complex numbers (all distances to a point in one
   numpy call) and a step is steered with floats;
-- random numbers come from the generator in blocks, the same sequence as one call each;
+- random numbers come from the generator in blocks, the same sequence as one call each (with a
+  single goal; with several, the goal is drawn with ``rng.integers`` between the uniforms, one by one);
 - with a single goal state, a goal sample extends the node nearest the goal, which the loop tracks
   anyway (approximate solutions), and the nodes whose goal step failed are remembered: that step
   is deterministic (same node, same goal, the node's field is cached), so it would fail again
@@ -548,48 +549,62 @@ class APFRRTstar(ob.Planner):
             force *= s.range / norm
         return m.clip(x_near + force), repelled
 
-    def _apf_point_plane(self, x_near: np.ndarray, i_near: int, x_rand: np.ndarray,
-                         goal_sample: bool) -> tuple[np.ndarray, bool, float]:
+    def _plane_constants(self) -> tuple:
+        """The settings :meth:`_apf_point_plane` reads, as one tuple (read once per ``solve``)."""
+        s = self.settings
+        lo, hi = self._metric.low, self._metric.high
+        cap = None if s.max_repulsion is None else s.max_repulsion * s.range * s.k_att
+        field = self.obstacle_info is not None and s.k_rep > 0.0
+        return (s.range, s.k_att, s.range * s.k_rep, s.influence_range, 1.0 / s.influence_range, s.min_distance,
+                s.repulsion == "sideways", cap, field, float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+
+    def _apf_point_plane(self, x_near: np.ndarray, i_near: int, x_rand: np.ndarray, goal_sample: bool,
+                         consts: tuple | None = None) -> tuple[np.ndarray, bool, float]:
         """:meth:`_apf_point` on the plane ``R^2`` (unit weight), with floats instead of 2-vectors.
 
         The same eqs. (6)-(8) step by step; also returns the step's length ``|x_new - x_near|``.
+        ``consts`` is :meth:`_plane_constants` (computed here when omitted).
         """
-        s = self.settings
+        rho, k_att, rho_k_rep, R, inv_R, d_min, sideways, cap, field, lo0, hi0, lo1, hi1 = \
+            consts if consts is not None else self._plane_constants()
         a0, a1 = float(x_near[0]), float(x_near[1])
         dx, dy = float(x_rand[0]) - a0, float(x_rand[1]) - a1
         dist = math.hypot(dx, dy)
         if dist == 0.0:
             return x_near.copy(), False, 0.0
-        if goal_sample and dist <= s.range:
+        if goal_sample and dist <= rho:
             return np.array(x_rand, dtype=float), False, dist
-        f = s.k_att * min(s.range, dist) / dist  # eq. (7)
+        f = k_att * (rho if rho < dist else dist) / dist  # eq. (7)
         fx, fy = f * dx, f * dy
         repelled = False
-        if self.obstacle_info is not None and s.k_rep > 0.0 and self._clr_lb[i_near] <= s.influence_range:
-            d = self._clearance(i_near)
-            if d <= s.influence_range:
-                d = max(d, s.min_distance)
-                mag = s.range * s.k_rep * (1.0 / d - 1.0 / s.influence_range) / d ** 3  # eq. (8), pushing away
+        if field and self._clr_lb[i_near] <= R:
+            d = self._clr[i_near]
+            if d != d:  # not asked yet
+                d = self._clearance(i_near)
+            if d <= R:
+                if d < d_min:
+                    d = d_min
+                mag = rho_k_rep * (1.0 / d - inv_R) / d ** 3  # eq. (8), pushing away
                 u = self._dir[i_near]
                 rx, ry = mag * float(u[0]), mag * float(u[1])
-                if s.repulsion == "sideways":
+                if sideways:
                     back = rx * fx + ry * fy
                     aa = fx * fx + fy * fy
                     if back < 0.0 and aa > 0.0:
                         rx, ry = rx - (back / aa) * fx, ry - (back / aa) * fy  # drop the part that pushes back
-                if s.max_repulsion is not None:
-                    cap = s.max_repulsion * s.range * s.k_att
+                if cap is not None:
                     nrep = math.sqrt(rx * rx + ry * ry)
                     if nrep > cap:
                         rx, ry = rx * (cap / nrep), ry * (cap / nrep)  # saturated field
                 fx, fy = fx + rx, fy + ry
                 repelled = True
         norm = math.hypot(fx, fy)
-        if norm > s.range:
-            fx, fy = fx * (s.range / norm), fy * (s.range / norm)
-        lo, hi = self._metric.low, self._metric.high
-        x0 = min(max(a0 + fx, float(lo[0])), float(hi[0]))
-        x1 = min(max(a1 + fy, float(lo[1])), float(hi[1]))
+        if norm > rho:
+            fx, fy = fx * (rho / norm), fy * (rho / norm)
+        x0 = a0 + fx
+        x0 = lo0 if x0 < lo0 else (hi0 if x0 > hi0 else x0)
+        x1 = a1 + fy
+        x1 = lo1 if x1 < lo1 else (hi1 if x1 > hi1 else x1)
         return np.array([x0, x1]), repelled, math.hypot(x0 - a0, x1 - a1)
 
     def _solve(self, ptc: ob.PlannerTerminationCondition, t0: float) -> Any:
@@ -693,7 +708,9 @@ class APFRRTstar(ob.Planner):
         # the plane (R^2, unit weight) the nodes are also kept as complex numbers, so the distance of
         # every node to a point is one numpy call (|z_i - z|, the same hypot as the generic metric),
         # and a step is steered with floats (:meth:`_apf_point_plane`, the same eqs. (6)-(8))
-        uniform = self._uniform_stream().__next__
+        rng = self.rng
+        # several goal states: draw one by one, as before the block stream (rng.integers picks the goal)
+        uniform = self._uniform_stream().__next__ if len(goal_samples) <= 1 else rng.random
         plane = self._shortcuts and m.euclidean and dim == 2
         lo0, lo1 = float(m.low[0]), float(m.low[1] if dim > 1 else 0.0)
         w0 = float(m.high[0] - m.low[0])
@@ -707,7 +724,11 @@ class APFRRTstar(ob.Planner):
         knearest = s.rewire == "knearest"
         lipschitz = s.clearance_lipschitz if self.obstacle_info is not None else None
         if plane:
-            steer = self._apf_point_plane
+            consts = self._plane_constants()
+            plane_step = self._apf_point_plane
+
+            def steer(x_near: np.ndarray, i_near: int, x_rand, goal_sample: bool):
+                return plane_step(x_near, i_near, x_rand, goal_sample, consts)
         else:
             def steer(x_near: np.ndarray, i_near: int, x_rand: np.ndarray, goal_sample: bool):
                 x, rep = self._apf_point(x_near, i_near, x_rand, goal_sample)
@@ -741,8 +762,8 @@ class APFRRTstar(ob.Planner):
                         continue
                     x_rand = goal_vec
                 else:
-                    x_rand = goal_samples[min(int(uniform() * len(goal_samples)), len(goal_samples) - 1)] \
-                        if len(goal_samples) > 1 else goal_samples[0]
+                    x_rand = goal_samples[int(rng.integers(len(goal_samples)))] if len(goal_samples) > 1 \
+                        else goal_samples[0]
                     i_near = int(dist_all(n, x_rand).argmin())
             else:
                 if plane:
