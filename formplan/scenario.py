@@ -175,8 +175,10 @@ class ControlSpec(_Section):
     motor-rate limit ``motor_rate_max`` [rad/s], ``speed_limits`` (False = the paper's plain
     tracker with a global speed cap), ``hold_time`` [s] the reference holds the start pose while the
     scattered robots assemble, ``reference_speed`` (fraction of ``v_max`` the reference is timed at; the
-    rest is headroom to correct), ``message_rounds`` (neighbour exchanges per step) and ``follower_mode``
-    (``distributed``: eq. 5 from neighbour messages; ``centralised``: the reference solve)."""
+    rest is headroom to correct), ``message_rounds`` (neighbour exchanges per step), ``follower_mode``
+    (``distributed``: eq. 5 from neighbour messages; ``centralised``: the reference solve) and
+    ``message_prediction`` (``reference``: followers use the mission reference to warm-start their
+    sweeps and to bring stale messages up to date; ``own-motion``; ``none``: eq. 5 as written)."""
 
     dt: Positive = 0.05
     control_dt: Positive = 0.1
@@ -193,6 +195,7 @@ class ControlSpec(_Section):
     reference_speed: Annotated[float, Field(gt=0, le=1)] = 0.8
     message_rounds: Annotated[int, Field(ge=1)] = 4
     follower_mode: Literal["distributed", "centralised"] = "distributed"
+    message_prediction: Literal["reference", "own-motion", "none"] = "reference"
 
 
 class SourceSpec(_Section):

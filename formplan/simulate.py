@@ -35,6 +35,11 @@ Modelling choices (measured on paper-plant; see the settings' docstrings)
   exchange per step left 0.4 m errors in turns. At n = 100 (4-lateration grid) a sweep contracts by
   0.999995: the distributed form cannot follow a moving formation there at any practical rate, and
   ``follower_mode="centralised"`` is the usable reference.
+* Every robot carries the mission's timed reference (as the leaders' MPC does). A follower starts
+  each step's sweeps from its last command plus its own reference velocity change over the step,
+  and brings stale messages up to date with the reference's change since their stamp
+  (``message_prediction="reference"``; ``"none"`` is the paper's law as written). On paper-plant the
+  warm start lowers the in-motion error peak from 0.080 m to 0.033 m.
 * The robots' Euler chart is re-anchored (``beta <- 0``) near eq. (1)'s gimbal lock, see
   :meth:`SphericalRobots.step`.
 * Motor rates are computed at the attitude half a step ahead (zero-order-hold heading drift).
@@ -237,7 +242,7 @@ class SimulationSettings:
         kw = {k: getattr(c, k) for k in ("dt", "control_dt", "horizon", "v_max", "a_max", "a_lat_max",
                                          "scale_rate_max", "gain", "motor_rate_max", "speed_limits",
                                          "duration_max", "hold_time", "reference_speed", "message_rounds",
-                                         "follower_mode")}
+                                         "follower_mode", "message_prediction")}
         kw["robot_radius"] = scenario.formation.robot_radius
         kw.update(overrides)
         return cls(**kw)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from formplan.faults import (DetectorFaults, FaultError, FaultSettings, MessageChannel, RobotLoss, avoid_discs,
-                             reconfigure)
+                             keep_apart, reconfigure)
 from formplan.follower import MessageBuffer
 from formplan.formation import Formation, leaders_span_plane, zhao_seven_agent
 from formplan.radiation import PointSource, RadiationField, Reading
@@ -164,6 +164,22 @@ def test_stale_messages_brought_up_to_date_remove_the_amplified_lag():
     assert err["reference"] < 2.0 * fresh.error_max[cruise].mean() + 1e-3
 
 
+def test_message_prediction_setting_reaches_the_simulation_and_is_checked():
+    from formplan.scenario import load_scenario
+    from formplan.simulate import SimulationError
+
+    import yaml
+
+    from formplan.scenario import builtin_path, scenario_from_dict
+
+    assert SimulationSettings.from_scenario(load_scenario("paper-plant")).message_prediction == "reference"
+    d = yaml.safe_load(builtin_path("paper-plant").read_text())
+    d.setdefault("control", {})["message_prediction"] = "none"
+    assert SimulationSettings.from_scenario(scenario_from_dict(d)).message_prediction == "none"
+    with pytest.raises(SimulationError, match="simulation.message_prediction: expected one of reference"):
+        SimulationSettings(message_prediction="psychic")
+
+
 def test_reference_prediction_is_exact_for_a_team_on_its_reference():
     """Messages whose contents are the reference at their stamps become the reference now, for any age."""
     from formplan.simulate import NeighbourFollowers
@@ -260,6 +276,23 @@ def test_barrier_keeps_off_a_disc_and_slides_round_it():
     far, hit = avoid_discs(p + [[-10.0, 0.0]], np.array([[1.0, 0.0]]), c, np.array([0.3]), 0.3, 0.1, 1.0,
                            np.array([True]))
     assert not hit[0] and np.array_equal(far, [[1.0, 0.0]])
+
+
+def test_keep_apart_halves_the_closing_speed_bound_between_two_robots():
+    """Head-on at 0.5 m/s each with a 0.15 m gap beyond the margin: together they may close at gain * h."""
+    p = np.array([[0.0, 0.0], [0.8, 0.0], [5.0, 5.0], [0.4, 3.0]])
+    v = np.array([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.3], [0.0, -0.1]])
+    alive = np.array([True, True, True, False])
+    radius, margin, gain = 0.3, 0.05, 2.0
+    out, hit = keep_apart(p, v, radius, margin, gain, alive)
+    h = 0.8 - (2 * radius + margin)
+    closing = (out[0] - out[1]) @ np.array([1.0, 0.0])
+    assert closing == pytest.approx(gain * h)                  # each robot gives up half
+    np.testing.assert_allclose(out[:2, 1], 0.0)                # plain projection: nothing sideways
+    assert hit.tolist() == [True, True, False, False]
+    np.testing.assert_array_equal(out[2:], v[2:])              # far robot and dead robot untouched
+    apart, hit = keep_apart(p, -v, radius, margin, gain, alive)   # moving apart: no change
+    assert not hit.any() and np.array_equal(apart, -v)
 
 
 def test_lost_robot_stops_is_an_obstacle_and_the_team_goes_on():

@@ -75,6 +75,8 @@ def test_builtins_load():
     ({"map__obstacles__0__radius": "big"}, "map.obstacles[0].radius"),
     ({"map__obstacles__4__points": [[0, 0], [4, 0], [1, 1], [0, 4]]}, "map.obstacles[4]: polygon is not convex"),
     ({"map__size": [10, 10]}, "map: give either bounds or size, not both"),
+    ({"control": {"message_prediction": "psychic"}}, "control.message_prediction: Input should be 'reference', "
+                                                     "'own-motion' or 'none'"),
 ])
 def test_bad_input_names_the_key(changes, expected):
     assert expected in error_of(doc(**changes))
