@@ -126,6 +126,8 @@ class SpaceMetric:
     def to_array(self, state: ob.State) -> np.ndarray:
         """``(d,)`` flat coordinates of an OMPL state (angles in ``[-pi, pi)``)."""
         get = self.space.getValueAddressAtIndex
+        if self.dim == 2:  # the plane: every stock planner's motion check converts two states (0.35 vs 0.8 us)
+            return np.array((float(get(state, 0)), float(get(state, 1))))
         return np.array([get(state, i) for i in range(self.dim)], dtype=float)
 
     def to_state(self, v: np.ndarray, state: ob.State) -> ob.State:
