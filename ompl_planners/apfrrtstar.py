@@ -567,7 +567,7 @@ class APFRRTstar(ob.Planner):
         """
         rho, k_att, rho_k_rep, R, inv_R, d_min, sideways, cap, field, lo0, hi0, lo1, hi1 = \
             consts if consts is not None else self._plane_constants()
-        a0, a1 = float(x_near[0]), float(x_near[1])
+        a0, a1 = x_near.tolist()
         dx, dy = float(x_rand[0]) - a0, float(x_rand[1]) - a1
         dist = math.hypot(dx, dy)
         if dist == 0.0:
@@ -585,8 +585,8 @@ class APFRRTstar(ob.Planner):
                 if d < d_min:
                     d = d_min
                 mag = rho_k_rep * (1.0 / d - inv_R) / d ** 3  # eq. (8), pushing away
-                u = self._dir[i_near]
-                rx, ry = mag * float(u[0]), mag * float(u[1])
+                ux, uy = self._dir[i_near].tolist()
+                rx, ry = mag * ux, mag * uy
                 if sideways:
                     back = rx * fx + ry * fy
                     aa = fx * fx + fy * fy
