@@ -32,6 +32,7 @@ shortcuts that do not change the tree (``APFRRTstar._shortcuts``; the tests comp
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -724,11 +725,7 @@ class APFRRTstar(ob.Planner):
         knearest = s.rewire == "knearest"
         lipschitz = s.clearance_lipschitz if self.obstacle_info is not None else None
         if plane:
-            consts = self._plane_constants()
-            plane_step = self._apf_point_plane
-
-            def steer(x_near: np.ndarray, i_near: int, x_rand, goal_sample: bool):
-                return plane_step(x_near, i_near, x_rand, goal_sample, consts)
+            steer = functools.partial(self._apf_point_plane, consts=self._plane_constants())
         else:
             def steer(x_near: np.ndarray, i_near: int, x_rand: np.ndarray, goal_sample: bool):
                 x, rep = self._apf_point(x_near, i_near, x_rand, goal_sample)
@@ -737,13 +734,16 @@ class APFRRTstar(ob.Planner):
             g0, g1 = float(goal_vec[0]), float(goal_vec[1])
 
             def satisfied(x: np.ndarray) -> tuple[bool, float]:  # noqa: F811 (the same test, with floats)
-                dg = abs(complex(float(x[0]) - g0, float(x[1]) - g1))  # hypot, bit for bit as dist_all's
+                x0, x1 = x.tolist()
+                dg = abs(complex(x0 - g0, x1 - g1))  # hypot, bit for bit as dist_all's
                 return dg <= goal_threshold, dg
 
-        def dist_all(n: int, x: np.ndarray) -> np.ndarray:
-            if plane:
+        if plane:
+            def dist_all(n: int, x: np.ndarray) -> np.ndarray:
                 return np.abs(self._Z[:n] - complex(x[0], x[1]))
-            return m.distance(self._X[:n], x)
+        else:
+            def dist_all(n: int, x: np.ndarray) -> np.ndarray:
+                return m.distance(self._X[:n], x)
 
         while not ptc():
             if max_it is not None and self.iterations >= max_it:
