@@ -24,10 +24,14 @@ The scenario's ``faults`` section (:class:`formplan.scenario.FaultsSpec`) become
   a control-barrier-function filter around them: with ``h = |p - c| - (R + R_c + margin)`` the
   approach speed is bounded, ``n . v >= -gain h``; the part of the command removed is turned into
   motion along the disc's tangent, so a robot directly behind a lost one slides round it instead of
-  stopping. Robots far from every lost robot are untouched. From the first loss on, the running
-  robots also pass a mutual barrier (:func:`keep_apart`): robots that swerve round a lost one, or
-  whose targets move when the structure changes, must not run into each other. It acts only just
-  before contact, so it is off in normal flight.
+  stopping. Robots far from every lost robot are untouched. From the first loss on, every running
+  robot's command is then projected onto all its barriers at once (:func:`project_half_planes`, the
+  CBF quadratic programme solved by Dykstra's projections): the lost robots, its two nearest running
+  neighbours (:func:`apart_constraints`) and the nearest obstacle (:func:`obstacle_constraints`).
+  Robots that swerve round a lost one, or whose targets move when the structure changes, must not
+  run into each other or into a wall. The last two act only just before contact, so they are off
+  in normal flight. (Filtering against one hazard after another was measured on paper-plant: each
+  filter undid the previous one and a robot squeezed between a lost robot and its neighbour touched.)
 
 Randomness: one :class:`numpy.random.SeedSequence` from ``seed`` spawns independent generators for
 the links and for the detectors, apart from the detectors' Poisson generator, so adding a fault
@@ -61,6 +65,10 @@ __all__ = [
     "reconfigure",
     "sub_formation",
     "avoid_discs",
+    "disc_constraints",
+    "apart_constraints",
+    "obstacle_constraints",
+    "project_half_planes",
     "barrier",
     "carry_over",
     "FaultLog",
@@ -112,11 +120,15 @@ class FaultSettings:
     avoid_margin:
         Clearance kept from a lost robot's sphere beyond contact [m].
     keep_apart_margin:
-        Gap kept between two running robots' spheres [m] by :func:`keep_apart`, the last line of
-        defence when a fault pushes robots out of shape (paper-plant's formation keeps 0.19 m).
+        Gap kept between two running robots' spheres [m] by :func:`apart_constraints`, the last line
+        of defence when a fault pushes robots out of shape (paper-plant's formation keeps 0.19 m).
     keep_apart_gain:
-        ``gain`` [1/s] of :func:`keep_apart`: two robots may close in at most ``gain`` times their gap
-        beyond the margin, so a high gain acts only just before contact (``gain * dt < 1``).
+        ``gain`` [1/s] of the mutual and the obstacle barriers: two robots may close in at most
+        ``gain`` times their gap beyond the margin, so a high gain acts only just before contact
+        (``gain * dt < 1``).
+    obstacle_margin:
+        Clearance from the map's obstacles held by the barrier of :func:`obstacle_constraints` [m];
+        below the planner's 2 cm inflation, so a robot on its planned path is not held.
     recovery_margin:
         Normalised stress margin a recovery adds edges to reach (see :func:`reconfigure`; paper-plant's
         fault-free design has 0.37).
@@ -133,6 +145,7 @@ class FaultSettings:
     avoid_margin: float = 0.1
     keep_apart_margin: float = 0.05
     keep_apart_gain: float = 10.0
+    obstacle_margin: float = 0.01
     recovery_margin: float = 0.3
 
     def __post_init__(self) -> None:
@@ -142,7 +155,8 @@ class FaultSettings:
                 raise FaultError(f"faults.{name}: must be a probability in [0, 1), got {v!r}")
         if not (isinstance(self.message_delay, (int, np.integer)) and self.message_delay >= 0):
             raise FaultError(f"faults.message_delay: must be an integer number of steps >= 0, got {self.message_delay!r}")
-        for name in ("detector_noise", "detection_delay", "avoid_margin", "keep_apart_margin", "recovery_margin"):
+        for name in ("detector_noise", "detection_delay", "avoid_margin", "keep_apart_margin", "obstacle_margin",
+                     "recovery_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise FaultError(f"faults.{name}: must be a finite number >= 0, got {v!r}")
@@ -194,6 +208,7 @@ class FaultSettings:
                 "seed": self.seed, "detection_delay_s": self.detection_delay,
                 "avoid_gain_per_s": self.avoid_gain, "avoid_margin_m": self.avoid_margin,
                 "keep_apart_margin_m": self.keep_apart_margin, "keep_apart_gain_per_s": self.keep_apart_gain,
+                "obstacle_margin_m": self.obstacle_margin,
                 "recovery_margin": self.recovery_margin}
 
 
@@ -484,52 +499,106 @@ def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.nda
     return v, touched
 
 
-def keep_apart(p: np.ndarray, v: np.ndarray, radius: float, margin: float, gain: float,
-               moving: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Mutual barrier filter between running robots, see :func:`barrier`.
+def disc_constraints(p: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float, margin: float,
+                     gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """Barrier half-planes ``normal . v >= bound`` of every robot against every disc (the lost robots).
 
-    For robots ``i`` and ``j`` the barrier is ``h = |p_i - p_j| - (2 radius + margin)`` and each takes
-    half of it (``share = 1/2``). Each pass filters every robot against its nearest running neighbour
-    (then the next nearest, ...), all robots at once. It acts only when two robots come within
-    ``margin`` plus what they close in ``1 / gain`` seconds of contact, which a formation in shape never does.
+    ``h = |p_i - c| - (radius + r_c + margin)``, ``bound = -gain h``. Returns ``(k, n, 2)`` normals and
+    ``(k, n)`` bounds for ``k`` discs.
+    """
+    c = np.asarray(centres, float).reshape(-1, 1, 2)
+    d = p[None] - c                                                       # (k, n, 2)
+    dist = np.hypot(d[..., 0], d[..., 1])
+    normal = d / np.maximum(dist, 1e-9)[..., None]
+    h = dist - (radius + np.asarray(radii, float).reshape(-1, 1) + margin)
+    return normal, -gain * h
 
-    Parameters
-    ----------
-    p, v:
-        ``(n, 2)`` positions [m] and commands [m/s].
-    radius:
-        The robots' radius [m].
-    margin:
-        Gap kept between two spheres [m].
-    gain:
-        Barrier gain [1/s].
-    moving:
-        ``(n,)`` robots that run (the others are neither filtered nor kept from: :func:`avoid_discs`).
-    passes:
-        Neighbours per robot considered, nearest first.
 
-    Returns
-    -------
-    ``(n, 2)`` filtered commands and ``(n,)`` True where the filter changed a command.
+def apart_constraints(p: np.ndarray, radius: float, margin: float, gain: float, moving: np.ndarray,
+                      neighbours: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Mutual barrier half-planes between running robots: each robot against its nearest running ones.
+
+    ``h = |p_i - p_j| - (2 radius + margin)`` and each robot takes half (``bound = -gain h / 2``), so
+    two robots together close in at most ``gain h``. Returns ``(neighbours, n, 2)`` normals and
+    ``(neighbours, n)`` bounds (``-inf``: no constraint).
     """
     moving = np.asarray(moving, bool)
-    touched = np.zeros(len(v), bool)
-    if moving.sum() < 2:
-        return v, touched
+    n = len(p)
+    k = max(0, min(neighbours, int(moving.sum()) - 1))
     d = p[:, None, :] - p[None, :, :]
     dist = np.hypot(d[..., 0], d[..., 1])
     dist[~moving[:, None] | ~moving[None, :]] = np.inf
     np.fill_diagonal(dist, np.inf)
-    order = np.argsort(dist, axis=1)
-    rows = np.arange(len(p))
-    for k in range(min(passes, int(moving.sum()) - 1)):
-        j = order[:, k]
-        dj = dist[rows, j]
-        nrm = d[rows, j] / np.maximum(dj, 1e-9)[:, None]
-        v, act = barrier(v, nrm, dj - (2.0 * radius + margin), gain, moving & np.isfinite(dj), share=0.5,
-                         slide=False)
-        touched |= act
-    return v, touched
+    j = np.argsort(dist, axis=1)[:, :k].T                                 # (k, n) nearest first
+    rows = np.arange(n)[None, :]
+    dj = dist[rows, j]
+    normal = d[rows, j] / np.maximum(dj, 1e-9)[..., None]
+    with np.errstate(invalid="ignore"):
+        bound = np.where(np.isfinite(dj), -0.5 * gain * (dj - (2.0 * radius + margin)), -np.inf)
+    return normal, bound
+
+
+def obstacle_constraints(p: np.ndarray, world, radius: float, margin: float,
+                         gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """Barrier half-plane of every robot against the map's nearest obstacle, ``(1, n, 2)`` and ``(1, n)``.
+
+    ``h = d - (radius + margin)`` with ``d`` the exact signed distance of the robot's centre
+    (:meth:`formplan.world.World.nearest`) and its push-away direction as the normal.
+    """
+    if not world.obstacles:
+        return np.zeros((0, len(p), 2)), np.zeros((0, len(p)))
+    near = world.nearest(p)
+    return near.direction[None], (-gain * (near.distance - (radius + margin)))[None]
+
+
+def project_half_planes(v: np.ndarray, normals: np.ndarray, bounds: np.ndarray, mask: np.ndarray,
+                        iterations: int = 50, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """The command closest to ``v`` inside every half-plane ``normals[k] . u >= bounds[k]``, per robot.
+
+    The control-barrier-function QP ``min |u - v|^2`` subject to all the barriers at once, solved for
+    every robot together by Dykstra's alternating projections (exact projection onto an intersection of
+    convex sets; a few constraints per robot, so it converges in a few sweeps). A robot whose
+    half-planes do not intersect (boxed in) gets the point Dykstra's iteration reaches, which spreads
+    the violation over them.
+
+    Parameters
+    ----------
+    v:
+        ``(n, 2)`` commands.
+    normals, bounds:
+        ``(K, n, 2)`` unit normals and ``(K, n)`` bounds (``-inf``: inactive).
+    mask:
+        ``(n,)`` robots to filter.
+
+    Returns
+    -------
+    ``(n, 2)`` commands and ``(n,)`` True where they changed.
+    """
+    v = np.asarray(v, float)
+    mask = np.asarray(mask, bool)
+    if normals.shape[0] == 0:
+        return v, np.zeros(len(v), bool)
+    viol = (np.einsum("kni,ni->kn", normals, v) < bounds) & mask[None]
+    act = viol.any(axis=0)
+    if not act.any():
+        return v, act
+    nrm, b = normals[:, act], bounds[:, act]
+    u = v[act].copy()
+    corr = np.zeros_like(nrm)                                             # Dykstra's increments
+    for _ in range(iterations):
+        moved = 0.0
+        for k in range(nrm.shape[0]):
+            y = u + corr[k]
+            short = np.maximum(0.0, b[k] - np.einsum("ni,ni->n", nrm[k], y))
+            new = y + short[:, None] * nrm[k]
+            corr[k] = y - new
+            moved = max(moved, float(np.abs(new - u).max()))
+            u = new
+        if moved < tol:
+            break
+    out = v.copy()
+    out[act] = u
+    return out, act
 
 
 # ------------------------------------------------------------------------------------- recovery

@@ -906,7 +906,8 @@ class _FaultStage:
         measured worse on paper-plant: the formation fought the walls of the passage, in-motion errors
         of 3-9 m; the lost robots are the only hazards the planned path does not know.)
         """
-        from formplan.faults import avoid_discs, keep_apart
+        from formplan.faults import (apart_constraints, avoid_discs, disc_constraints, obstacle_constraints,
+                                     project_half_planes)
 
         v = v.copy()
         v[~self.alive] = 0.0
@@ -917,10 +918,15 @@ class _FaultStage:
             v[:] = 0.0
         elif self.lost:            # recovery mode: round the lost robots, and the running ones apart
             centres = np.array([self.log.lost_positions[i] for i in self.lost])
-            v, hit = avoid_discs(p, v, centres, np.full(len(centres), R), R, s.avoid_margin, s.avoid_gain, self.alive)
-            v, apart = keep_apart(p, v, R, s.keep_apart_margin, s.keep_apart_gain, self.alive)
+            radii = np.full(len(centres), R)
+            v, hit = avoid_discs(p, v, centres, radii, R, s.avoid_margin, s.avoid_gain, self.alive)   # slide round
+            planes = [disc_constraints(p, centres, radii, R, s.avoid_margin, s.avoid_gain),
+                      apart_constraints(p, R, s.keep_apart_margin, s.keep_apart_gain, self.alive),
+                      obstacle_constraints(p, sim.world, R, s.obstacle_margin, s.keep_apart_gain)]
+            v, held = project_half_planes(v, np.concatenate([a for a, _ in planes]),
+                                          np.concatenate([b for _, b in planes]), self.alive)
             v = _cap(v, sim.settings.v_max)
-            hit |= apart
+            hit |= held
         self._avoiding.append(int(hit.sum()))
         self._active.append(self.alive.copy())
         if self.channel is not None:

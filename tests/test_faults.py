@@ -8,15 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
-from formplan.faults import (DetectorFaults, FaultError, FaultSettings, MessageChannel, RobotLoss, avoid_discs,
-                             keep_apart, reconfigure)
+from formplan.faults import (DetectorFaults, FaultError, FaultSettings, MessageChannel, RobotLoss, apart_constraints,
+                             avoid_discs, obstacle_constraints, project_half_planes, reconfigure)
 from formplan.follower import MessageBuffer
 from formplan.formation import Formation, leaders_span_plane, zhao_seven_agent
 from formplan.radiation import PointSource, RadiationField, Reading
 from formplan.simulate import SimulationSettings, Simulator, time_reference
 from formplan.stress import design_stress, verify
-from formplan.world import World
+from formplan.world import Obstacle, World
 
 TURN = np.array([[0.0, 0.0, 0.0, 1.0], [10.0, 0.0, 0.0, 1.0], [10.0, 10.0, math.pi / 2, 0.6],
                  [0.0, 12.0, math.pi, 1.0]])
@@ -278,21 +280,62 @@ def test_barrier_keeps_off_a_disc_and_slides_round_it():
     assert not hit[0] and np.array_equal(far, [[1.0, 0.0]])
 
 
-def test_keep_apart_halves_the_closing_speed_bound_between_two_robots():
+def _exact_projection(v, normals, bounds):
+    """Closest point to ``v`` in the intersection of 2-D half-planes, by enumerating the active sets."""
+    cands = [v] + [v + max(0.0, b - n @ v) * n for n, b in zip(normals, bounds)]
+    for a in range(len(normals)):
+        for c in range(a + 1, len(normals)):
+            m = np.array([normals[a], normals[c]])
+            if abs(np.linalg.det(m)) > 1e-9:
+                cands.append(np.linalg.solve(m, [bounds[a], bounds[c]]))
+    ok = [u for u in cands if np.all(normals @ u >= bounds - 1e-9)]
+    return min(ok, key=lambda u: np.linalg.norm(u - v))
+
+
+@settings(max_examples=60, deadline=None)
+@given(hst.integers(0, 2**32 - 1), hst.integers(1, 4))
+def test_projection_onto_barriers_is_the_qp_solution(seed, k):
+    """Dykstra's projection = the exact CBF-QP answer, for random feasible half-planes (robots at once)."""
+    rng = np.random.default_rng(seed)
+    n = 5
+    ang = rng.uniform(0, 2 * np.pi, (k, n))
+    normals = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    inside = rng.normal(size=(n, 2))                       # a point every robot's half-planes contain
+    bounds = np.einsum("kni,ni->kn", normals, inside) - rng.uniform(0, 1, (k, n))
+    v = rng.normal(scale=2.0, size=(n, 2))
+    out, changed = project_half_planes(v, normals, bounds, np.ones(n, bool), iterations=2000, tol=1e-13)
+    for i in range(n):
+        ref = _exact_projection(v[i], normals[:, i], bounds[:, i])
+        np.testing.assert_allclose(out[i], ref, atol=1e-6)
+        assert changed[i] == (not np.all(normals[:, i] @ v[i] >= bounds[:, i]))
+
+
+def test_mutual_barrier_halves_the_closing_speed_bound_between_two_robots():
     """Head-on at 0.5 m/s each with a 0.15 m gap beyond the margin: together they may close at gain * h."""
     p = np.array([[0.0, 0.0], [0.8, 0.0], [5.0, 5.0], [0.4, 3.0]])
     v = np.array([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.3], [0.0, -0.1]])
     alive = np.array([True, True, True, False])
     radius, margin, gain = 0.3, 0.05, 2.0
-    out, hit = keep_apart(p, v, radius, margin, gain, alive)
+    normals, bounds = apart_constraints(p, radius, margin, gain, alive)
+    assert normals.shape == (2, 4, 2) and np.all(np.isneginf(bounds[:, 3]))    # the dead robot has none
+    out, hit = project_half_planes(v, normals, bounds, alive)
     h = 0.8 - (2 * radius + margin)
     closing = (out[0] - out[1]) @ np.array([1.0, 0.0])
     assert closing == pytest.approx(gain * h)                  # each robot gives up half
-    np.testing.assert_allclose(out[:2, 1], 0.0)                # plain projection: nothing sideways
+    np.testing.assert_allclose(out[:2, 1], 0.0)                # the projection adds nothing sideways
     assert hit.tolist() == [True, True, False, False]
     np.testing.assert_array_equal(out[2:], v[2:])              # far robot and dead robot untouched
-    apart, hit = keep_apart(p, -v, radius, margin, gain, alive)   # moving apart: no change
+    apart, hit = project_half_planes(-v, normals, bounds, alive)   # moving apart: no change
     assert not hit.any() and np.array_equal(apart, -v)
+
+
+def test_obstacle_barrier_bounds_the_approach_to_a_wall():
+    world = World(np.array([[-10.0, 10.0], [-10.0, 10.0]]), [Obstacle.box((3.0, 0.0), (2.0, 20.0))])
+    p = np.array([[1.5, 0.0], [-5.0, 0.0]])                    # 0.5 m from the wall's face at x = 2
+    normals, bounds = obstacle_constraints(p, world, 0.3, 0.01, 10.0)
+    out, hit = project_half_planes(np.array([[3.0, 1.0], [3.0, 1.0]]), normals, bounds, np.ones(2, bool))
+    assert out[0, 0] == pytest.approx(10.0 * (0.5 - 0.31)) and out[0, 1] == pytest.approx(1.0)
+    assert hit.tolist() == [True, False]
 
 
 def test_lost_robot_stops_is_an_obstacle_and_the_team_goes_on():
