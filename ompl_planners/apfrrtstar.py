@@ -402,16 +402,16 @@ class APFRRTstar(ob.Planner):
     def tree(self) -> Tree:
         """A copy of the search tree (states, parents, costs, clearances, goal nodes)."""
         n = self._n
-        return Tree(states=self._X[:n].copy(), parents=self._parent[:n].copy(), costs=self._cost[:n].copy(),
-                    clearances=self._clr[:n].copy() if self.obstacle_info is not None else None,
+        return Tree(states=self._X[:n].copy(), parents=np.array(self._parent, dtype=np.int64),
+                    costs=np.array(self._cost, dtype=float),
+                    clearances=np.array(self._clr, dtype=float) if self.obstacle_info is not None else None,
                     goal_nodes=np.array(sorted(self._goal_nodes), dtype=np.int64))
 
     def best_path_indices(self) -> np.ndarray:
         """Node indices root -> best goal node of the current best exact solution (empty if none)."""
         if not self._goal_nodes:
             return np.zeros(0, dtype=np.int64)
-        g = np.fromiter(self._goal_nodes, dtype=np.int64)
-        return self._trace(int(g[np.argmin(self._cost[g])]))
+        return self._trace(min(self._goal_nodes, key=self._cost.__getitem__))
 
     # ------------------------------------------------------------------ internals
     def _reset_tree(self, capacity: int = 1024) -> None:
@@ -419,11 +419,13 @@ class APFRRTstar(ob.Planner):
         self._n = 0
         self._X = np.empty((capacity, d))
         self._Z = np.empty(capacity, dtype=complex)  # x + i y of each node (used on the plane R^2 only)
-        self._parent = np.full(capacity, -1, dtype=np.int64)
-        self._cost = np.empty(capacity)
-        self._clr = np.full(capacity, np.nan)     # exact clearance where queried
-        self._clr_lb = np.full(capacity, -np.inf)  # lower bound from a neighbour (Lipschitz)
-        self._dir = np.zeros((capacity, 2))
+        # per-node scalars as Python lists: the loop reads and writes them one at a time, where a list
+        # costs a third of a numpy scalar access
+        self._parent: list[int] = []
+        self._cost: list[float] = []
+        self._clr: list[float] = []      # exact clearance where queried (NaN: not)
+        self._clr_lb: list[float] = []   # a lower bound on it (Lipschitz from neighbours, or a query)
+        self._dir: list[tuple[float, float]] = []  # unit push-away direction where _clr is known
         self._children: list[list[int]] = []
         self._goal_nodes: set[int] = set()
 
@@ -443,11 +445,6 @@ class APFRRTstar(ob.Planner):
         cap = 2 * self._X.shape[0]
         self._X = np.resize(self._X, (cap, self._X.shape[1]))
         self._Z = np.resize(self._Z, cap)
-        self._parent = np.resize(self._parent, cap)
-        self._cost = np.resize(self._cost, cap)
-        self._clr = np.resize(self._clr, cap)
-        self._clr_lb = np.resize(self._clr_lb, cap)
-        self._dir = np.resize(self._dir, (cap, 2))
 
     def _add_node(self, x: np.ndarray, parent: int, cost: float, lower_bound: float = -np.inf) -> int:
         if self._n == self._X.shape[0]:
@@ -456,10 +453,11 @@ class APFRRTstar(ob.Planner):
         self._X[i] = x
         if len(x) >= 2:
             self._Z[i] = complex(x[0], x[1])
-        self._parent[i] = parent
-        self._cost[i] = cost
-        self._clr[i] = np.nan
-        self._clr_lb[i] = lower_bound
+        self._parent.append(int(parent))
+        self._cost.append(float(cost))
+        self._clr.append(math.nan)
+        self._clr_lb.append(float(lower_bound))
+        self._dir.append((1.0, 0.0))
         self._children.append([])
         if parent >= 0:
             self._children[parent].append(i)
@@ -470,7 +468,7 @@ class APFRRTstar(ob.Planner):
         out = []
         while i >= 0:
             out.append(i)
-            i = int(self._parent[i])
+            i = self._parent[i]
         return np.array(out[::-1], dtype=np.int64)
 
     def _subtree(self, i: int) -> list[int]:
@@ -494,7 +492,7 @@ class APFRRTstar(ob.Planner):
                 self._clr_lb[i] = d
                 if u is not None:
                     self._clr[i] = d
-                    self._dir[i, 0], self._dir[i, 1] = float(u[0]), float(u[1])
+                    self._dir[i] = (float(u[0]), float(u[1]))
                 return d
             cheap = getattr(self.obstacle_info, "clearance", None)
             if cheap is not None:  # the distance alone is cheaper; the direction only matters within R
@@ -507,7 +505,7 @@ class APFRRTstar(ob.Planner):
             d = float(d)
             self._clr[i] = d
             self._clr_lb[i] = d
-            self._dir[i] = np.asarray(u, dtype=float)[:2]
+            self._dir[i] = (float(u[0]), float(u[1]))
         return d
 
     def _apf_point(self, x_near: np.ndarray, i_near: int, x_rand: np.ndarray,
@@ -532,7 +530,7 @@ class APFRRTstar(ob.Planner):
             if d <= s.influence_range:
                 d = max(d, s.min_distance)
                 mag = s.range * s.k_rep * (1.0 / d - 1.0 / s.influence_range) / d ** 3  # eq. (8), pushing away
-                rep = mag * self._dir[i_near]
+                rep = mag * np.array(self._dir[i_near])
                 if s.repulsion == "sideways":
                     att = force[:2]
                     back = float(rep @ att)
@@ -586,7 +584,7 @@ class APFRRTstar(ob.Planner):
                 if d < d_min:
                     d = d_min
                 mag = rho_k_rep * (1.0 / d - inv_R) / d ** 3  # eq. (8), pushing away
-                ux, uy = self._dir[i_near].tolist()
+                ux, uy = self._dir[i_near]
                 rx, ry = mag * ux, mag * uy
                 if sideways:
                     back = rx * fx + ry * fy
@@ -700,7 +698,6 @@ class APFRRTstar(ob.Planner):
         r_rrt = s.rewire_factor * (2.0 * (1.0 + 1.0 / dim) * (si.getSpaceMeasure() / unit_ball_volume(dim))) ** (1.0 / dim)
         goal_p = s.goal_bias if goal_samples else 0.0
         best_cost = min((self._cost[g] for g in self._goal_nodes), default=math.inf)
-        goal_arr = np.fromiter(self._goal_nodes, dtype=np.int64)
         if self._goal_nodes:
             self.first_cost = float(best_cost)
         max_it = s.max_iterations
@@ -818,7 +815,7 @@ class APFRRTstar(ob.Planner):
             d_near = d_new[near].tolist()
             c_edge = d_near if path_length else edge_costs(self._X[near], x_new).tolist()
             costs = self._cost
-            c_near = costs[near].tolist()
+            c_near = [costs[j] for j in near]
 
             # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
             through = [c + e for c, e in zip(c_near, c_edge)]
@@ -836,10 +833,10 @@ class APFRRTstar(ob.Planner):
             if lipschitz is not None:
                 # best bound from the neighbours' known clearances (within one step: the bound from a
                 # farther node is rarely better, and a pass over every node costs more than it saves)
-                lb = max(b - lipschitz * e for b, e in zip(self._clr_lb[near].tolist(), d_near))
+                clr_lb = self._clr_lb
+                lb = max(clr_lb[j] - lipschitz * e for j, e in zip(near, d_near))
             i_new = self._add_node(x_new, parent, through[parent_pos], lb)
             c_new = through[parent_pos]
-            costs = self._cost  # _add_node may have grown the arrays
 
             # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
             for pos, j in enumerate(near):
@@ -851,22 +848,22 @@ class APFRRTstar(ob.Planner):
                     if ok is None:
                         ok = motion_ok(x_new, self._X[j])
                     if ok:
-                        old = int(self._parent[j])
+                        old = self._parent[j]
                         if old >= 0:
                             self._children[old].remove(j)
                         self._children[i_new].append(j)
                         self._parent[j] = i_new
-                        sub = self._subtree(j)
-                        costs[sub] += c_via - costs[j]
+                        delta = c_via - costs[j]
+                        for q in self._subtree(j):
+                            costs[q] += delta
 
             ok, dg = satisfied(x_new)
             if ok:
                 self._goal_nodes.add(i_new)
-                goal_arr = np.fromiter(self._goal_nodes, dtype=np.int64)
             if dg < best_dist:
                 best_dist, best_approx = dg, i_new
             if self._goal_nodes:
-                c = float(self._cost[goal_arr].min())
+                c = min(self._cost[g] for g in self._goal_nodes)
                 if self.time_to_first_solution is None:
                     self.time_to_first_solution = time.perf_counter() - t0
                     self.iterations_to_first_solution = self.iterations
