@@ -15,7 +15,7 @@ Target (issue 8): reaches the goal with no collision for message loss <= 10 %, d
 the loss of any one follower.
 
 Run: ``.venv/bin/python benchmarks/bench_faults.py [--planner apfrrtstar] [--path WAYPOINTS.npy]
-[--loss-times 45,140] [--seeds 1] [--workers 2] [--json out.json]``. The default planner is the scenario's,
+[--loss-times 45,100,140,200] [--seeds 1] [--workers 2] [--json out.json]``. The default planner is the scenario's,
 APF-RRT*, with its seed (RRT-Connect often returns only an approximate path on paper-plant).
 """
 
@@ -103,9 +103,8 @@ def jobs(smoothed: np.ndarray, loss_times: list[float], seeds: int) -> list[tupl
         for p in LOSSES:
             out.append((f"message loss {p:.0%}" + (f" seed {seed}" if seeds > 1 else ""),
                         {"message_loss": p, "seed": seed}, smoothed))
-        for d in DELAYS:
-            out.append((f"delay {d} steps" + (f" seed {seed}" if seeds > 1 else ""),
-                        {"message_delay": d, "seed": seed}, smoothed))
+    for d in DELAYS:                      # a delay draws nothing: one run each
+        out.append((f"delay {d} steps", {"message_delay": d}, smoothed))
     for mode in ("own-motion", "none"):   # what bringing stale messages up to date with the reference buys
         for d in (1, 2):
             out.append((f"delay {d} steps, {mode}", {"message_delay": d, "simulation": {"message_prediction": mode}},
@@ -136,9 +135,10 @@ def main() -> int:
     ap.add_argument("--planner", default="apfrrtstar", help="planner for the one plan (default apfrrtstar)")
     ap.add_argument("--plan-time", type=float, default=None, help="planner time limit [s]")
     ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) instead of planning")
-    ap.add_argument("--loss-times", default="45,140",
-                    help="comma-separated times of the single-robot losses [s] (default 45,140: on the straight "
-                         "eastward leg, where robots behind the lost one must pass it, and at the wall's gap)")
+    ap.add_argument("--loss-times", default="45,100,140,200",
+                    help="comma-separated times of the single-robot losses [s] (default 45,100,140,200: along the "
+                         "whole mission; on the default path the formation reaches the wall's gap at about 200 s, "
+                         "so a robot lost then is left in the gap)")
     ap.add_argument("--seeds", type=int, default=1, help="fault seeds per message-fault setting")
     ap.add_argument("--workers", type=int, default=2, help="worker processes")
     ap.add_argument("--json", help="write the rows here")

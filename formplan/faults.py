@@ -418,7 +418,7 @@ class ExposureFeed:
 
 # ------------------------------------------------------------------------------------- avoidance
 def barrier(v: np.ndarray, normal: np.ndarray, h: np.ndarray, gain: float, mask: np.ndarray,
-            share: float = 1.0, slide: bool = True) -> tuple[np.ndarray, np.ndarray]:
+            share: float = 1.0, slide: bool = True, side: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One control-barrier constraint per robot: ``normal . v >= -share * gain * h``.
 
     A violating command loses the offending part along ``normal`` (the unit vector pointing away from
@@ -441,6 +441,9 @@ def barrier(v: np.ndarray, normal: np.ndarray, h: np.ndarray, gain: float, mask:
         The robot's share of a mutual constraint (1/2 between two robots that both filter).
     slide:
         Turn the removed normal speed into tangential speed (False: plain projection).
+    side:
+        ``(n,)`` +1 / -1: the tangent ``(-n_y, n_x)`` or its opposite to slide along (default: the
+        side the command leans to).
 
     Returns
     -------
@@ -457,17 +460,22 @@ def barrier(v: np.ndarray, normal: np.ndarray, h: np.ndarray, gain: float, mask:
         v[act] += short[act, None] * normal[act]
         return v, act
     tang = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
-    side = np.sign(np.einsum("ij,ij->i", tang, v))
-    side[side == 0] = 1.0
+    if side is None:
+        side = np.sign(np.einsum("ij,ij->i", tang, v))
+        side[side == 0] = 1.0
     v[act] += short[act, None] * (normal[act] + side[act, None] * tang[act])
     return v, act
 
 
 def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float,
-                margin: float, gain: float, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                margin: float, gain: float, moving: np.ndarray, world=None) -> tuple[np.ndarray, np.ndarray]:
     """Barrier filter of velocity commands around static discs (the lost robots), see :func:`barrier`.
 
-    For robot ``i`` and disc ``c`` the barrier is ``h = |p_i - c| - (radius + r_c + margin)``.
+    For robot ``i`` and disc ``c`` the barrier is ``h = |p_i - c| - (radius + r_c + margin)``. A robot
+    slides round a disc on the side its command leans to, unless a ``world`` says the robot would not
+    fit there (the passing point beside the disc, one robot diameter out, is nearer than ``radius +
+    margin`` to an obstacle) and the other side has more room. (A lost robot in paper-plant's wall gap left 0.42 m on the side the
+    command leaned to and 2.4 m on the other; sliding by the lean, the robot behind it stuck there.)
 
     Parameters
     ----------
@@ -483,6 +491,8 @@ def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.nda
         Barrier gain [1/s].
     moving:
         ``(n,)`` robots to filter (the lost ones are not).
+    world:
+        A :class:`formplan.world.World` whose obstacles choose the side (optional).
 
     Returns
     -------
@@ -494,7 +504,18 @@ def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.nda
         d = p - c
         dist = np.hypot(d[:, 0], d[:, 1])
         nrm = d / np.maximum(dist, 1e-9)[:, None]
-        v, act = barrier(v, nrm, dist - (radius + rc + margin), gain, moving)
+        h = dist - (radius + rc + margin)
+        side = None
+        if world is not None and world.obstacles and np.any(moving & (h < 1.0)):
+            tang = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
+            reach = rc + margin + 2.0 * radius
+            room = world.signed_distance(np.concatenate([c + reach * tang, c - reach * tang]))
+            left, right = room[: len(p)], room[len(p):]
+            side = np.sign(np.einsum("ij,ij->i", tang, v))
+            side[side == 0] = 1.0
+            cramped = np.where(side > 0, left, right) < radius + margin      # the robot would not fit there
+            side = np.where(cramped & (np.where(side > 0, right, left) > np.where(side > 0, left, right)), -side, side)
+        v, act = barrier(v, nrm, h, gain, moving, side=side)
         touched |= act
     return v, touched
 

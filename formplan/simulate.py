@@ -919,7 +919,8 @@ class _FaultStage:
         elif self.lost:            # recovery mode: round the lost robots, and the running ones apart
             centres = np.array([self.log.lost_positions[i] for i in self.lost])
             radii = np.full(len(centres), R)
-            v, hit = avoid_discs(p, v, centres, radii, R, s.avoid_margin, s.avoid_gain, self.alive)   # slide round
+            v, hit = avoid_discs(p, v, centres, radii, R, s.avoid_margin, s.avoid_gain, self.alive,  # slide round
+                                 world=sim.world)
             planes = [disc_constraints(p, centres, radii, R, s.avoid_margin, s.avoid_gain),
                       apart_constraints(p, R, s.keep_apart_margin, s.keep_apart_gain, self.alive),
                       obstacle_constraints(p, sim.world, R, s.obstacle_margin, s.keep_apart_gain)]

@@ -338,6 +338,22 @@ def test_obstacle_barrier_bounds_the_approach_to_a_wall():
     assert hit.tolist() == [True, False]
 
 
+def test_barrier_slides_to_the_side_with_room():
+    """A lost robot 0.4 m from a wall face: a robot leaning toward the wall side slides round the other way."""
+    world = World(np.array([[-10.0, 10.0], [-10.0, 10.0]]), [Obstacle.box((1.5, 5.0), (1.0, 10.0))])   # face x = 1
+    c, p = np.array([[0.3, 2.0]]), np.array([[0.2, 1.2]])      # robot below the disc, heading up, leaning right
+    v = np.array([[0.2, 1.0]])
+    args = (c, np.array([0.3]), 0.3, 0.1, 1.0, np.array([True]))
+    free, _ = avoid_discs(p, v, *args)
+    walled, hit = avoid_discs(p, v, *args, world=world)
+    assert hit[0]
+    assert free[0, 0] > 0.2                  # by the lean: toward the wall, where 0.4 m cannot pass a 0.6 m robot
+    assert walled[0, 0] < 0.0                # with the map: round the open side
+    open_world = World(np.array([[-10.0, 10.0], [-10.0, 10.0]]), [Obstacle.box((8.0, 5.0), (1.0, 10.0))])
+    far, _ = avoid_discs(p, v, *args, world=open_world)
+    np.testing.assert_array_equal(far, free)   # room on both sides: the lean decides
+
+
 def test_lost_robot_stops_is_an_obstacle_and_the_team_goes_on():
     """Robot 3 stops in front of robot 5 (same row of the shape): 5 must pass it; metrics count it."""
     fs = FaultSettings(robot_loss=((3, 6.0),), detection_delay=0.5)

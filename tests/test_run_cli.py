@@ -115,8 +115,6 @@ def test_paper_plant_full_run(tmp_path: Path):
     out = tmp_path / "pp"
     code = main(["run", "paper-plant", "--out", str(out), "--no-animation"])
     doc = json.loads((out / "summary.json").read_text())
-    if code == 1 and (doc.get("failure") or "").startswith("no path found"):
-        pytest.xfail(f"the scenario's planner found no path (issue 4): {doc['failure']}")
     assert code == 0, doc.get("failure")
     sim, extra = doc["simulation"], doc["extras"]["simulation"]
     assert sim["reached_goal"] and extra["collision_free"]
