@@ -13,6 +13,7 @@ them importing formplan.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import fcl
@@ -293,16 +294,56 @@ class PointChecker(FootprintChecker):
         The same answer as checking those states with :meth:`is_valid_batch`, found faster where
         floats settle it: both ends inside the map and the whole segment provably clear of every
         obstacle (:meth:`World.segment_clear`) means every state on it is valid; an end that is
-        clearly invalid is itself one of the states checked. Anything else is checked state by state.
+        clearly invalid is itself one of the states checked. Otherwise the states are bisected
+        (:meth:`_bisect_motion`); whatever floats cannot settle is checked state by state.
         """
         if self.world.scalar_queries:
             ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
             if self._ends_inside(ax, ay) > 0 and self._ends_inside(bx, by) > 0 \
                     and self.world.segment_clear(ax, ay, bx, by, self.radius):
                 return True
-            if self._point_verdict(bx, by) < 0 or self._point_verdict(ax, ay) < 0:
+            vb = self._point_verdict(bx, by)
+            if vb < 0:
                 return False
+            va = self._point_verdict(ax, ay)
+            if va < 0:
+                return False
+            if va > 0 and vb > 0:
+                verdict = self._bisect_motion(self._motion_steps(a, b), ax, ay, bx, by)
+                if verdict is not None:
+                    return verdict
         return bool(np.all(self.is_valid_batch(self.motion_states(a, b))))
+
+    #: Most states :meth:`_bisect_motion` tests one by one before it leaves the motion to the batch.
+    BISECT_MAX_STATES = 24
+
+    def _bisect_motion(self, k: int, ax: float, ay: float, bx: float, by: float) -> bool | None:
+        """The motion's ``k + 1`` states ``a + (i / k) (b - a)`` (those of :meth:`motion_states`),
+        both ends known clearly valid: True when every stretch between two states is provably clear
+        or holds no state between its ends, False when a state is clearly invalid, None when floats
+        cannot tell (a state within the tolerance of the boundary, or more than
+        :attr:`BISECT_MAX_STATES` states needed)."""
+        dx, dy = bx - ax, by - ay
+        seg, verdict, r = self.world.segment_clear, self._point_verdict, self.radius
+        step = 1.0 / k
+        stack = [(0, k, ax, ay, bx, by)]
+        budget = self.BISECT_MAX_STATES
+        while stack:
+            i, j, x0, y0, x1, y1 = stack.pop()
+            if j - i <= 1 or seg(x0, y0, x1, y1, r):
+                continue  # no state strictly between the ends, or none of the stretch comes near
+            m = (i + j) // 2
+            t = m * step
+            xm, ym = ax + t * dx, ay + t * dy
+            v = verdict(xm, ym)
+            if v < 0:
+                return False
+            budget -= 1
+            if v == 0 or budget <= 0:
+                return None
+            stack.append((m, j, xm, ym, x1, y1))
+            stack.append((i, m, x0, y0, xm, ym))
+        return True
 
     def clearance(self, pose: np.ndarray) -> float:
         if self.world.scalar_queries:
@@ -339,8 +380,13 @@ class PointChecker(FootprintChecker):
             ok &= self.world.signed_distance(p, cutoff=self.radius + 1e-9) > self.radius
         return ok
 
+    def _motion_steps(self, a: np.ndarray, b: np.ndarray) -> int:
+        """Number of steps ``k`` of the motion ``a -> b``: no state moves more than ``resolution``."""
+        d = np.asarray(b, float)[:2] - np.asarray(a, float)[:2]
+        return max(1, int(np.ceil(np.linalg.norm(d) / self.resolution)))
+
     def motion_states(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         a = np.asarray(a, float)[:2]
         b = np.asarray(b, float)[:2]
-        k = max(1, int(np.ceil(np.linalg.norm(b - a) / self.resolution)))
+        k = self._motion_steps(a, b)
         return a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a)

@@ -199,3 +199,65 @@ def test_point_checker_with_many_obstacles_uses_the_batched_path():
     assert not ch.motion_valid(np.array([0.5, 3.0]), np.array([0.5, 7.0]))
     assert ch.motion_valid(np.array([0.5, 3.0]), np.array([10.0, 3.0]))
     assert ch.clearance(np.array([1.0, 7.0])) == pytest.approx(2.0 - 0.5 - 0.2)
+
+
+def test_bisected_motions_agree_with_the_batch():
+    """Long motions whose ends are free but whose middle may not be: the bisection's answers (and
+    where it gives up, the batch's) equal checking every state of motion_states."""
+    w = _grazing_world()
+    ch = PointChecker(w, radius=0.3, resolution=0.15)
+    rng = np.random.default_rng(7)
+    outcomes = {True: 0, False: 0, None: 0}
+    bisect = ch._bisect_motion
+
+    def spy(*args):
+        r = bisect(*args)
+        outcomes[r] += 1
+        return r
+
+    ch._bisect_motion = spy
+    motions = []
+    for _ in range(1000):  # anywhere: long ones cross obstacles with both ends free
+        a = rng.uniform(0.0, 20.0, 2)
+        h = rng.uniform(0.0, 2 * math.pi)
+        motions.append((a, a + rng.uniform(0.5, 12.0) * np.array([math.cos(h), math.sin(h)])))
+    for _ in range(1000):  # beside an obstacle, roughly along it: free or grazing
+        o = w.obstacles[int(rng.integers(len(w.obstacles)))]
+        h = rng.uniform(0.0, 2 * math.pi)
+        u = np.array([math.cos(h), math.sin(h)])
+        t = np.linspace(0.0, 10.0, 2001)
+        far = o.center - 10.0 * u
+        hit = far + t[int(np.argmax(w.signed_distance(far + t[:, None] * u) <= 0.0))] * u
+        a = hit - rng.uniform(0.3, 0.6) * u
+        g = h + math.pi / 2 + rng.uniform(-0.3, 0.3)
+        motions.append((a, a + rng.uniform(1.0, 8.0) * np.array([math.cos(g), math.sin(g)])))
+    polys = [o.vertices for o in w.obstacles if o.kind != "circle"]
+    for _ in range(1000):  # ending just off a polygon's corner: free, but no single axis shows it
+        v = polys[int(rng.integers(len(polys)))]
+        m = int(rng.integers(len(v)))
+        e_in, e_out = v[m] - v[m - 1], v[(m + 1) % len(v)] - v[m]
+        n_in, n_out = np.array([e_in[1], -e_in[0]]), np.array([e_out[1], -e_out[0]])
+        bis = n_in / np.linalg.norm(n_in) + n_out / np.linalg.norm(n_out)
+        h = math.atan2(bis[1], bis[0]) + rng.uniform(-0.4, 0.4)
+        b = v[m] + (0.3 + rng.uniform(0.02, 0.3)) * np.array([math.cos(h), math.sin(h)])
+        g = rng.uniform(0.0, 2 * math.pi)
+        motions.append((b + rng.uniform(1.0, 6.0) * np.array([math.cos(g), math.sin(g)]), b))
+    for a, b in motions:
+        assert ch.motion_valid(a, b) == bool(np.all(ch.is_valid_batch(ch.motion_states(a, b))))
+    assert outcomes[True] >= 5 and outcomes[False] > 30  # both answers were given by the bisection
+
+
+@given(st.integers(0, 4), st.floats(0.0, 2 * math.pi), st.floats(0.3, 0.45), st.floats(2.0, 12.0))
+def test_bisected_motions_past_an_obstacle(obstacle, heading, offset, length):
+    """Motions that start beside an obstacle and run along it, just clear of it or just not."""
+    w = _grazing_world()
+    ch = PointChecker(w, radius=0.3, resolution=0.15)
+    o = w.obstacles[obstacle]
+    toward = np.array([math.cos(heading), math.sin(heading)])
+    far = o.center - 10.0 * toward
+    t = np.linspace(0.0, 10.0, 4001)
+    hit = far + t[int(np.argmax(w.signed_distance(far + t[:, None] * toward) <= 0.0))] * toward
+    a = hit - offset * toward
+    along = np.array([-toward[1], toward[0]])
+    for b in (a + length * along, a - length * along, a + length * (along + 0.2 * toward) / math.hypot(1, 0.2)):
+        assert ch.motion_valid(a, b) == bool(np.all(ch.is_valid_batch(ch.motion_states(a, b))))
