@@ -161,10 +161,12 @@ class SimulationSettings:
         ``"distributed"`` (neighbour messages only) or ``"centralised"`` (the reference solve).
     message_prediction:
         How a follower brings a neighbour's stale (delayed or lost-since) message up to its own clock
-        before eq. (5) uses it; only matters with message faults, see :meth:`NeighbourFollowers._aligned`.
-        ``"reference"`` (default): add the mission reference's change of that neighbour's target
-        position and velocity since the stamp; ``"own-motion"``: shift the neighbour's position by the
-        follower's own displacement since the stamp (velocities unchanged); ``"none"``: use it as is.
+        before eq. (5) uses it, see :meth:`NeighbourFollowers._aligned`. ``"reference"`` (default): add
+        the mission reference's change of that neighbour's target position and velocity since the stamp,
+        and warm-start each step's sweeps with the follower's own reference velocity change
+        (:meth:`NeighbourFollowers._warm_start`; this one acts without faults too); ``"own-motion"``:
+        shift the neighbour's position by the follower's own displacement since the stamp (velocities
+        unchanged); ``"none"``: use it as is (eq. 5 exactly as the paper writes it).
     prediction_horizon:
         ``"own-motion"`` only: how far back a follower keeps its own positions [s]; older stamps are
         clipped to it.
@@ -987,8 +989,9 @@ class NeighbourFollowers:
     alive:
         ``(n,)`` robots still running (shared with the simulator; only read with a channel).
     reference:
-        The mission's timed reference (original robot indices), which every robot carries; used only to
-        bring stale messages up to date (``settings.message_prediction == "reference"``).
+        The mission's timed reference (original robot indices), which every robot carries; used to
+        warm-start the sweeps and to bring stale messages up to date
+        (``settings.message_prediction == "reference"``).
 
     Attributes
     ----------
@@ -1016,7 +1019,7 @@ class NeighbourFollowers:
         self._steps = int(math.ceil(settings.prediction_horizon / settings.dt)) + 2
         self._history: np.ndarray | None = None
         self._ref_times = np.full(self._steps, np.nan)      # ring of the reference at the last step times
-        self._ref_now: tuple[np.ndarray, np.ndarray] | None = None
+        self._ref_now: np.ndarray | None = None              # (n, 4) [p*, pdot*] at this step
         self._ref_pv: np.ndarray | None = None
         self._v_ref_prev: np.ndarray | None = None
         self._t0 = 0.0
@@ -1129,14 +1132,15 @@ class NeighbourFollowers:
         correction depends on time only, never on a state, so it adds no feedback loop: what stays
         delayed is only the team's deviation from the reference, which is small. If the team tracked
         the reference exactly, the corrected message would be the neighbour's current state.
-        (Measured on paper-plant: in-motion error peaks 0.07 / 0.11 m at one / two steps of delay,
-        against 0.53 / 1.14 m with ``"own-motion"``.)
+        (Measured on paper-plant: in-motion error peaks 0.029 / 0.105 m at one / two steps of delay,
+        against 0.53 / 1.14 m with ``"own-motion"`` and 0.84 / 1.66 m with ``"none"``, both of which
+        touch the wall.)
 
         ``"own-motion"``: a follower shifts a neighbour's last position by its *own* displacement since
         the stamp (from its own record, at most ``prediction_horizon`` seconds back), so eq. (5) sees
-        the formation's shape error at the stamp; velocities stay stale. (Using its own velocity
-        change for the velocities too gives a delayed Richardson iteration that diverges for
-        ``mu_max`` above ~0.35.)
+        the formation's shape error at the stamp; velocities stay stale. (Shifting the velocities by
+        the follower's own velocity change as well turns the sweeps into a delayed Richardson
+        iteration with step 1 on ``D^-1 Omega_ff``, which its stiff modes make unstable.)
 
         Fresh messages (age 0) are used unchanged, so a fault-free run is not affected.
         """
