@@ -810,52 +810,59 @@ class APFRRTstar(ob.Planner):
                 r = min(rho, r_rrt * (math.log(card) / card) ** (1.0 / dim))
                 near = (d_new <= r).nonzero()[0]
             near = near.tolist()
-            if i_near not in near:
-                near.append(i_near)
-            d_near = d_new[near].tolist()
-            c_edge = d_near if path_length else edge_costs(self._X[near], x_new).tolist()
             costs = self._cost
-            c_near = [costs[j] for j in near]
+            if len(near) <= 1 and (not near or near[0] == i_near) and path_length:
+                # only the node it grew from (three steps in four): no parent to choose, nothing to rewire
+                e = float(d_new[i_near])
+                c_new = costs[i_near] + e
+                lb = self._clr_lb[i_near] - lipschitz * e if lipschitz is not None else -math.inf
+                i_new = self._add_node(x_new, i_near, c_new, lb)
+            else:
+                if i_near not in near:
+                    near.append(i_near)
+                d_near = d_new[near].tolist()
+                c_edge = d_near if path_length else edge_costs(self._X[near], x_new).tolist()
+                c_near = [costs[j] for j in near]
 
-            # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
-            through = [c + e for c, e in zip(c_near, c_edge)]
-            checked: dict[int, bool] = {}
-            parent_pos = -1
-            for pos in sorted(range(len(near)), key=through.__getitem__):  # stable, as argsort(kind="stable")
-                j = near[pos]
-                ok = True if j == i_near else motion_ok(self._X[j], x_new)
-                checked[j] = ok
-                if ok:
-                    parent_pos = pos
-                    break
-            parent = near[parent_pos]
-            lb = -math.inf
-            if lipschitz is not None:
-                # best bound from the neighbours' known clearances (within one step: the bound from a
-                # farther node is rarely better, and a pass over every node costs more than it saves)
-                clr_lb = self._clr_lb
-                lb = max(clr_lb[j] - lipschitz * e for j, e in zip(near, d_near))
-            i_new = self._add_node(x_new, parent, through[parent_pos], lb)
-            c_new = through[parent_pos]
-
-            # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
-            for pos, j in enumerate(near):
-                if j == parent:
-                    continue
-                c_via = c_new + c_edge[pos]
-                if c_via < costs[j] - 1e-12:  # the cost re-read: an earlier rewire may have lowered it
-                    ok = checked.get(j)
-                    if ok is None:
-                        ok = motion_ok(x_new, self._X[j])
+                # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
+                through = [c + e for c, e in zip(c_near, c_edge)]
+                checked: dict[int, bool] = {}
+                parent_pos = -1
+                for pos in sorted(range(len(near)), key=through.__getitem__):  # stable, as argsort(kind="stable")
+                    j = near[pos]
+                    ok = True if j == i_near else motion_ok(self._X[j], x_new)
+                    checked[j] = ok
                     if ok:
-                        old = self._parent[j]
-                        if old >= 0:
-                            self._children[old].remove(j)
-                        self._children[i_new].append(j)
-                        self._parent[j] = i_new
-                        delta = c_via - costs[j]
-                        for q in self._subtree(j):
-                            costs[q] += delta
+                        parent_pos = pos
+                        break
+                parent = near[parent_pos]
+                lb = -math.inf
+                if lipschitz is not None:
+                    # best bound from the neighbours' known clearances (within one step: the bound from a
+                    # farther node is rarely better, and a pass over every node costs more than it saves)
+                    clr_lb = self._clr_lb
+                    lb = max(clr_lb[j] - lipschitz * e for j, e in zip(near, d_near))
+                i_new = self._add_node(x_new, parent, through[parent_pos], lb)
+                c_new = through[parent_pos]
+
+                # rewire: route neighbours through x_new when cheaper; shift their subtrees' costs
+                for pos, j in enumerate(near):
+                    if j == parent:
+                        continue
+                    c_via = c_new + c_edge[pos]
+                    if c_via < costs[j] - 1e-12:  # the cost re-read: an earlier rewire may have lowered it
+                        ok = checked.get(j)
+                        if ok is None:
+                            ok = motion_ok(x_new, self._X[j])
+                        if ok:
+                            old = self._parent[j]
+                            if old >= 0:
+                                self._children[old].remove(j)
+                            self._children[i_new].append(j)
+                            self._parent[j] = i_new
+                            delta = c_via - costs[j]
+                            for q in self._subtree(j):
+                                costs[q] += delta
 
             ok, dg = satisfied(x_new)
             if ok:
