@@ -2,10 +2,11 @@
 
 Usage::
 
-    python benchmarks/bench_planner.py [--scenario table1] [--seeds 30] [--time 1.0] [--limit 5]
+    python benchmarks/bench_planner.py [--scenario table1] [--seeds 30] [--time 1.0] [--limit 5] [--cap 1.5]
 
-For every seed the planners run interleaved (APF-RRT*, goal-biased RRT* without the field, stock
-C++ RRT*), in two settings:
+For every seed the planners run interleaved (APF-RRT* with eq. (8) as printed, APF-RRT* with its
+field saturated at ``--cap`` steps, goal-biased RRT* without the field, stock C++ RRT*), in two
+settings:
 
 - ``paper``: step 3, goal bias 0.3 (the paper's Table 1 settings);
 - ``ompl``:  OMPL's defaults (step 20 % of the space's extent, goal bias 0.05) for every planner.
@@ -41,7 +42,13 @@ from formplan.planning import build_problem, plan  # noqa: E402
 from formplan.scenario import load_scenario  # noqa: E402
 
 MATLAB_TTFS = 0.727  # the paper's mean time at p_threshold = 0.3 (Table 1) [s]
-PLANNERS = ("apfrrtstar", "gbrrtstar", "rrtstar")
+#: (row, planner, extra options): APF-RRT* with eq. (8) as printed, with its field saturated at
+#: ``max_repulsion`` steps (the departure ``apf_options`` already uses for formations; ``--cap``), the
+#: same planner without the field, and OMPL's C++ RRT*.
+PLANNERS = (("apfrrtstar", "apfrrtstar", {}), ("apfcapped", "apfrrtstar", "cap"), ("gbrrtstar", "gbrrtstar", {}),
+            ("rrtstar", "rrtstar", {}))
+LABELS = {"apfrrtstar": "APF-RRT* (ours)", "apfcapped": "APF-RRT*, capped", "gbrrtstar": "GB-RRT* (ours)",
+          "rrtstar": "RRT* (OMPL C++)"}
 
 
 def settings_for(kind: str, extent: float, args: argparse.Namespace) -> dict:
@@ -62,11 +69,12 @@ def run(args: argparse.Namespace) -> int:
     for kind in kinds:
         opts = settings_for(kind, extent, args)
         for seed in range(1, args.seeds + 1):
-            for name in PLANNERS:  # interleaved: drifts in machine load hit every planner alike
+            for key, name, extra in PLANNERS:  # interleaved: drifts in machine load hit every planner alike
+                popts = {**opts, **({"max_repulsion": args.cap} if extra == "cap" else extra)}
                 r = plan(sc, name, time_limit=args.limit, seed=seed, stop_at_first=True, problem=prob,
-                         max_iterations=None, **opts)
-                row = rows.setdefault((kind, name), {k: [] for k in ("ttfs", "cpu", "iters", "clr1", "cost",
-                                                                     "clr", "ok", "len1")})
+                         max_iterations=None, **popts)
+                row = rows.setdefault((kind, key), {k: [] for k in ("ttfs", "cpu", "iters", "clr1", "cost",
+                                                                    "clr", "ok", "len1")})
                 row["ok"].append(r.solved)
                 row["ttfs"].append(r.solve_time if r.solved else np.nan)
                 row["cpu"].append(r.cpu_time if r.solved else np.nan)
@@ -75,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
                 row["len1"].append(r.length if r.solved else np.nan)
                 if args.time > 0:
                     f = plan(sc, name, time_limit=args.time, seed=seed, stop_at_first=False, problem=prob,
-                             max_iterations=None, **opts)
+                             max_iterations=None, **popts)
                     row["cost"].append(f.cost if f.solved else np.nan)
                     row["clr"].append(f.min_clearance if f.solved else np.nan)
             print(f"  {kind} seed {seed}/{args.seeds} done ({time.perf_counter() - t_start:.0f} s)", file=sys.stderr)
@@ -92,31 +100,35 @@ def run(args: argparse.Namespace) -> int:
     print(head)
     print("-" * len(head))
     for kind in kinds:
-        for name in PLANNERS:
-            r = rows[(kind, name)]
-            label = {"apfrrtstar": "APF-RRT* (ours)", "gbrrtstar": "GB-RRT* (ours)", "rrtstar": "RRT* (OMPL C++)"}[name]
+        for key, _, _ in PLANNERS:
+            r = rows[(kind, key)]
+            label = LABELS[key]
             print(f"{kind:<7} {label:<18} {sum(r['ok']):>3}/{len(r['ok']):<3} {1e3 * med(r['ttfs']):>14.1f} "
                   f"{1e3 * med(r['cpu']):>13.1f} "
                   f"{med(r['iters']):>10.0f} {med(r['len1']):>8.1f} {med(r['clr1']):>12.3f} "
                   f"{med(r['cost']) if r['cost'] else float('nan'):>8.1f} "
                   f"{med(r['clr']) if r['clr'] else float('nan'):>10.3f}")
     if ("paper", "apfrrtstar") in rows:
-        a, b = rows[("paper", "apfrrtstar")], rows[("paper", "rrtstar")]
-        ta, tb = med(a["ttfs"]), med(b["ttfs"])
-        ca, cb = med(a["clr1"]), med(b["clr1"])
-        print("\ntargets at the paper's settings")
-        print(f"  ttfs APF-RRT* / stock RRT*        {ta / tb:6.2f}x   (target <= 1.0x; wall time, medians "
-              f"{1e3 * ta:.1f} vs {1e3 * tb:.1f} ms)")
-        print(f"  same, CPU time                    {med(a['cpu']) / med(b['cpu']):6.2f}x")
-        if sc.name == "table1":
-            print(f"  speed-up vs MATLAB 0.727 s        {MATLAB_TTFS / ta:6.1f}x   (target >= 20x; stock RRT*: "
-                  f"{MATLAB_TTFS / tb:.1f}x)")
-        print(f"  min clearance APF-RRT* / RRT*     {ca / cb if cb > 0 else float('inf'):6.2f}x   (target >= 2x; "
-              f"first solutions, medians {ca:.3f} vs {cb:.3f} m)")
-        if a["clr"] and b["clr"]:
-            fa, fb = med(a["clr"]), med(b["clr"])
-            print(f"  min clearance at {args.time:g} s              {fa / fb if fb > 0 else float('inf'):6.2f}x   "
-                  f"(medians {fa:.3f} vs {fb:.3f} m)")
+        b = rows[("paper", "rrtstar")]
+        tb, cb = med(b["ttfs"]), med(b["clr1"])
+        for key in ("apfrrtstar", "apfcapped"):
+            a = rows[("paper", key)]
+            ta, ca = med(a["ttfs"]), med(a["clr1"])
+            print(f"\ntargets at the paper's settings, {LABELS[key]}"
+                  + (f" (max_repulsion {args.cap:g})" if key == "apfcapped" else " (eq. 8 as printed)"))
+            print(f"  ttfs APF-RRT* / stock RRT*        {ta / tb:6.2f}x   (target <= 1.0x; wall time, medians "
+                  f"{1e3 * ta:.1f} vs {1e3 * tb:.1f} ms)")
+            print(f"  same, CPU time                    {med(a['cpu']) / med(b['cpu']):6.2f}x")
+            print(f"  iterations to first solution      {med(a['iters']):6.0f}    (stock RRT*: {med(b['iters']):.0f})")
+            if sc.name == "table1":
+                print(f"  speed-up vs MATLAB 0.727 s        {MATLAB_TTFS / ta:6.1f}x   (target >= 20x; stock RRT*: "
+                      f"{MATLAB_TTFS / tb:.1f}x)")
+            print(f"  min clearance APF-RRT* / RRT*     {ca / cb if cb > 0 else float('inf'):6.2f}x   (target >= 2x; "
+                  f"first solutions, medians {ca:.3f} vs {cb:.3f} m)")
+            if a["clr"] and b["clr"]:
+                fa, fb = med(a["clr"]), med(b["clr"])
+                print(f"  min clearance at {args.time:g} s              {fa / fb if fb > 0 else float('inf'):6.2f}x   "
+                      f"(medians {fa:.3f} vs {fb:.3f} m)")
     return 0
 
 
@@ -129,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", choices=("paper", "ompl", "both"), default="both")
     p.add_argument("--k-rep", type=float, default=None, help="APF k_rep (default: the scenario's)")
     p.add_argument("--influence", type=float, default=None, help="APF influence range R [m] (default: the scenario's)")
+    p.add_argument("--cap", type=float, default=1.5,
+                   help="max_repulsion of the capped APF-RRT* row, in steps (default 1.5)")
     return run(p.parse_args(argv))
 
 
