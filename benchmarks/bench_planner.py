@@ -45,8 +45,8 @@ MATLAB_TTFS = 0.727  # the paper's mean time at p_threshold = 0.3 (Table 1) [s]
 #: (row, planner, extra options): APF-RRT* with eq. (8) as printed, with its field saturated at
 #: ``max_repulsion`` steps (the departure ``apf_options`` already uses for formations; ``--cap``), the
 #: same planner without the field, and OMPL's C++ RRT*.
-PLANNERS = (("apfrrtstar", "apfrrtstar", {}), ("apfcapped", "apfrrtstar", "cap"), ("gbrrtstar", "gbrrtstar", {}),
-            ("rrtstar", "rrtstar", {}))
+PLANNERS = (("apfrrtstar", "apfrrtstar", {"max_repulsion": None}), ("apfcapped", "apfrrtstar", "cap"),
+            ("gbrrtstar", "gbrrtstar", {}), ("rrtstar", "rrtstar", {}))
 LABELS = {"apfrrtstar": "APF-RRT* (ours)", "apfcapped": "APF-RRT*, capped", "gbrrtstar": "GB-RRT* (ours)",
           "rrtstar": "RRT* (OMPL C++)"}
 
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--k-rep", type=float, default=None, help="APF k_rep (default: the scenario's)")
     p.add_argument("--influence", type=float, default=None, help="APF influence range R [m] (default: the scenario's)")
     p.add_argument("--cap", type=float, default=1.5,
-                   help="max_repulsion of the capped APF-RRT* row, in steps (default 1.5)")
+                   help="max_repulsion of the capped APF-RRT* row, in steps (default 1.5, table1's setting)")
     return run(p.parse_args(argv))
 
 

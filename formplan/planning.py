@@ -471,15 +471,18 @@ def apf_options(scenario: Scenario, problem: "PlanningProblem", adapt: bool = Tr
     * ``clearance_lipschitz``: clearance is 1-Lipschitz in the robots' displacement, which is at most
       ``max(1, max scale)`` times the pose metric (see ``ompl_planners.spaces``): lets APF-RRT* skip
       provably far-away clearance queries.
-    * ``max_repulsion = 1``: a formation threads passages with decimetres of clearance, where eq. (8)'s
-      ``1/d^3`` explodes.
+    * ``max_repulsion``: the scenario's ``planner.max_repulsion``; unset, 1 for a formation (it threads
+      passages with decimetres of clearance, where eq. (8)'s ``1/d^3`` explodes) and none (eq. (8) as
+      printed) for a point robot.
     * ``extension_adapter`` (when ``adapt``): a :class:`FormationAdapter` that retries a blocked step
       turned, shrunk or slid.
     """
+    cap = scenario.planner.max_repulsion
     if problem.reach <= 0:
-        return {"clearance_lipschitz": 1.0}
+        return {"clearance_lipschitz": 1.0} if cap is None else {"clearance_lipschitz": 1.0, "max_repulsion": cap}
     m = scenario.mission
-    opts: dict[str, Any] = {"clearance_lipschitz": max(1.0, float(m.scale_range[1])), "max_repulsion": 1.0}
+    opts: dict[str, Any] = {"clearance_lipschitz": max(1.0, float(m.scale_range[1])),
+                            "max_repulsion": 1.0 if cap is None else cap}
     if adapt:
         opts["extension_adapter"] = FormationAdapter(problem.plan_checker, scenario.formation.r_centered,
                                                      tuple(m.scale_range), problem.metric)

@@ -154,7 +154,9 @@ class MissionSpec(_Section):
 class PlannerSpec(_Section):
     """Planner settings (see ``ompl_planners.APFRRTstar``): ``name`` of the planner, ``time_limit`` [s],
     step ``range`` [m], ``goal_bias`` (probability of sampling the goal), APF gains ``k_att``,
-    ``k_rep`` and ``influence_range`` [m], ``max_iterations`` (null = until the time limit), ``seed``."""
+    ``k_rep`` and ``influence_range`` [m], ``max_repulsion`` (the field's saturation in steps; null =
+    eq. 8 as printed for a point robot, 1 for a formation), ``max_iterations`` (null = until the time
+    limit), ``seed``."""
 
     name: str = "apfrrtstar"
     time_limit: Positive = 5.0
@@ -163,6 +165,7 @@ class PlannerSpec(_Section):
     k_att: Positive = 1.0
     k_rep: NonNegative = 1.0
     influence_range: Positive = 5.0
+    max_repulsion: Positive | None = None
     max_iterations: Annotated[int, Field(gt=0)] | None = None
     seed: int = 1
     smooth: bool = True
