@@ -7,7 +7,7 @@
 3. simulation stepping alone for n = 100 robots versus real time (target >= 50x).
 
 Run: ``.venv/bin/python benchmarks/bench_simulation.py [--skip-cli] [--planner NAME] [--plan-time T]
-[--path WAYPOINTS.npy] [--n 100]``. The machine's load average is printed with the results: the
+[--path WAYPOINTS.npy] [--n 100] [--repeats 3]``. The machine's load average is printed with the results: the
 numbers scale with it on a shared 2-core machine.
 Prints one line per measurement and a JSON block at the end.
 """
@@ -73,7 +73,8 @@ def grid_formation(n: int, spacing: float = 2.0, seed: int = 0):
     return Formation(r, edges, leaders, robot_radius=0.3)
 
 
-def stepping(n: int, sim_time: float = 60.0, follower_mode: str = "distributed") -> dict:
+def stepping(n: int, sim_time: float = 60.0, follower_mode: str = "distributed", repeats: int = 3) -> dict:
+    """Stepping speed of an ``n``-robot formation: the median loop wall time over ``repeats`` fresh runs."""
     from formplan.radiation import PointSource, RadiationField
     from formplan.simulate import SimulationSettings, Simulator, time_reference
     from formplan.stress import design_stress
@@ -88,14 +89,19 @@ def stepping(n: int, sim_time: float = 60.0, follower_mode: str = "distributed")
     path = np.array([[0.0, 0.0, 0.0, 1.0], [150.0, 0.0, 0.0, 1.0]])
     ref = time_reference(path, fm, st)
     fld = RadiationField((PointSource((100.0, 30.0), 1e9),))
-    sim = Simulator(fm, design.omega, ref, world, fld, st, ref.targets(0.0) + 0.5, path[-1, :2])
-    res = sim.run()
+    walls = []
+    for _ in range(max(1, repeats)):
+        sim = Simulator(fm, design.omega, ref, world, fld, st, ref.targets(0.0) + 0.5, path[-1, :2])
+        res = sim.run()
+        walls.append(res.wall_time_s)
+    wall = float(np.median(walls))
     steps = len(res.t)
     from formplan.follower import FollowerLaw
 
     law = FollowerLaw(fm, design.omega)
-    return {"n": n, "follower_mode": follower_mode, "jacobi_radius": law.jacobi_radius, "sim_time_s": steps * st.dt, "steps": steps, "loop_wall_s": res.wall_time_s,
-            "real_time_factor": steps * st.dt / res.wall_time_s, "ms_per_step": 1e3 * res.wall_time_s / steps,
+    return {"n": n, "follower_mode": follower_mode, "jacobi_radius": law.jacobi_radius, "sim_time_s": steps * st.dt,
+            "steps": steps, "loop_wall_s": wall, "loop_wall_all_s": walls, "repeats": len(walls),
+            "real_time_factor": steps * st.dt / wall, "ms_per_step": 1e3 * wall / steps,
             "stress_design_s": t_stress, "post_hold_error_max_m": float(res.error_max[res.t > min(20.0, 0.5 * res.t[-1])].max())}
 
 
@@ -104,6 +110,7 @@ def main() -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--planner", default=None)
     ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3, help="stepping runs per follower mode (median reported)")
     ap.add_argument("--plan-time", type=float, default=None, help="planner time limit for the CLI runs [s]")
     ap.add_argument("--path", help="a saved (k, 4) waypoint path (.npy) for the comparison instead of planning")
     args = ap.parse_args()
@@ -130,9 +137,10 @@ def main() -> int:
         print(f"  in-motion peak ratio: {c['in_motion_peak_ratio']:.1f}x")
     report["stepping"] = []
     for mode in ("distributed", "centralised"):
-        s = stepping(args.n, follower_mode=mode)
+        s = stepping(args.n, follower_mode=mode, repeats=args.repeats)
         report["stepping"].append(s)
-        print(f"n = {s['n']} stepping ({mode} followers): {s['ms_per_step']:.2f} ms/step, {s['real_time_factor']:.0f}x "
+        print(f"n = {s['n']} stepping ({mode} followers, median of {s['repeats']}): {s['ms_per_step']:.2f} ms/step, "
+              f"{s['real_time_factor']:.0f}x "
               f"real time ({s['steps']} steps of 0.05 s; max error after 20 s {s['post_hold_error_max_m']:.3f} m; "
               f"Jacobi contraction per message exchange {s['jacobi_radius']:.6f})")
     import os

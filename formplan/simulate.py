@@ -1022,6 +1022,7 @@ class NeighbourFollowers:
         self._ref_now: np.ndarray | None = None              # (n, 4) [p*, pdot*] at this step
         self._ref_pv: np.ndarray | None = None
         self._v_ref_prev: np.ndarray | None = None
+        self._ref_block: tuple[int, np.ndarray] | None = None
         self._t0 = 0.0
 
     def __call__(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -1085,7 +1086,7 @@ class NeighbourFollowers:
         Message stamps are times of earlier exchanges, i.e. step times, so a stale message's stamp is
         found in the ring of the last ``prediction_horizon`` seconds; older stamps are evaluated directly.
         """
-        pv = np.concatenate(self.reference.targets_and_velocities(t), axis=-1)   # (n, 4)
+        pv = self._reference_block(t)                                             # (n, 4)
         if self._ref_pv is None:
             self._ref_pv = np.zeros((self._steps,) + pv.shape)
             self._t0 = t
@@ -1093,6 +1094,19 @@ class NeighbourFollowers:
         self._ref_pv[k] = pv
         self._ref_times[k] = t
         self._ref_now = pv
+
+    def _reference_block(self, t: float) -> np.ndarray:
+        """``(n, 4)`` reference ``[p*, pdot*]`` at step time ``t``, evaluated 256 steps at a time.
+
+        One vectorised evaluation of the timed pose costs what a single one does (~0.1 ms), so the
+        step times ``k dt`` ahead are evaluated in blocks.
+        """
+        k = int(round(t / self._dt))
+        blk = self._ref_block
+        if blk is None or not 0 <= k - blk[0] < len(blk[1]):
+            times = (k + np.arange(256)) * self._dt
+            blk = self._ref_block = (k, np.concatenate(self.reference.targets_and_velocities(times), axis=-1))
+        return blk[1][k - blk[0]]
 
     def _reference_then(self, stamp: np.ndarray) -> np.ndarray:
         """``(links, n, 4)``-indexable reference ``[p*, pdot*]`` at each stamp: ``(len(stamp), n, 4)``."""
