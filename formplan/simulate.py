@@ -33,8 +33,9 @@ Modelling choices (measured on paper-plant; see the settings' docstrings)
 * Followers exchange ``message_rounds = 4`` neighbour messages per 0.05 s step: one Jacobi sweep of
   eq. (5)'s velocity system contracts only by 0.93 with paper-plant's stress matrix, and one
   exchange per step left 0.4 m errors in turns. At n = 100 (4-lateration grid) a sweep contracts by
-  0.999995: the distributed form cannot follow a moving formation there at any practical rate, and
-  ``follower_mode="centralised"`` is the usable reference.
+  0.999995: without the reference warm start below the distributed form cannot follow a moving
+  formation there at any practical rate (9.6 m error), with it 1.4 m; ``follower_mode="centralised"``
+  (0.002 m) is the usable reference.
 * Every robot carries the mission's timed reference (as the leaders' MPC does). A follower starts
   each step's sweeps from its last command plus its own reference velocity change over the step,
   and brings stale messages up to date with the reference's change since their stamp
