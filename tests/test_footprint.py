@@ -170,19 +170,22 @@ def test_point_checker_float_paths_agree_with_the_batched_checks(motions, radius
                 assert uw is None and cutoff < dw <= d + 1e-12
 
 
+def _boundary_towards(w, obstacle: int, heading: float):
+    """Where a walk from 10 m away along ``heading`` toward an obstacle's centre meets its boundary."""
+    o = w.obstacles[obstacle]
+    toward = np.array([math.cos(heading), math.sin(heading)])
+    far = o.center - 10.0 * toward
+    t = np.linspace(0.0, 10.0, 4001)
+    return far + t[int(np.argmax(w.signed_distance(far + t[:, None] * toward) <= 0.0))] * toward, toward
+
+
 @given(st.integers(0, 4), st.floats(0.0, 2 * math.pi), st.floats(-0.02, 0.02), st.floats(0.0, 2.0))
 def test_point_checker_motions_grazing_obstacles(obstacle, heading, offset, length):
     """Motions that start exactly one radius (give or take 2 cm) from an obstacle's boundary."""
     w = _grazing_world()
     ch = PointChecker(w, radius=0.3, resolution=0.15)
-    o = w.obstacles[obstacle]
-    toward = np.array([math.cos(heading), math.sin(heading)])
-    # walk in from far away along `toward` to the obstacle's boundary, then stand back radius + offset
-    far = o.center - 10.0 * toward
-    t = np.linspace(0.0, 10.0, 4001)
-    sd = w.signed_distance(far + t[:, None] * toward)
-    hit = far + t[int(np.argmax(sd <= 0.0))] * toward
-    a = hit - (0.3 + offset) * toward
+    hit, toward = _boundary_towards(w, obstacle, heading)
+    a = hit - (0.3 + offset) * toward              # stand back radius + offset from the boundary
     for turn in (0.0, 0.5 * math.pi, 0.9 * math.pi):
         c, s = math.cos(turn), math.sin(turn)
         d = np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1]])
@@ -252,11 +255,7 @@ def test_bisected_motions_past_an_obstacle(obstacle, heading, offset, length):
     """Motions that start beside an obstacle and run along it, just clear of it or just not."""
     w = _grazing_world()
     ch = PointChecker(w, radius=0.3, resolution=0.15)
-    o = w.obstacles[obstacle]
-    toward = np.array([math.cos(heading), math.sin(heading)])
-    far = o.center - 10.0 * toward
-    t = np.linspace(0.0, 10.0, 4001)
-    hit = far + t[int(np.argmax(w.signed_distance(far + t[:, None] * toward) <= 0.0))] * toward
+    hit, toward = _boundary_towards(w, obstacle, heading)
     a = hit - offset * toward
     along = np.array([-toward[1], toward[0]])
     for b in (a + length * along, a - length * along, a + length * (along + 0.2 * toward) / math.hypot(1, 0.2)):
