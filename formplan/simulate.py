@@ -169,8 +169,9 @@ class SimulationSettings:
         shift the neighbour's position by the follower's own displacement since the stamp (velocities
         unchanged); ``"none"``: use it as is (eq. 5 exactly as the paper writes it).
     prediction_horizon:
-        ``"own-motion"`` only: how far back a follower keeps its own positions [s]; older stamps are
-        clipped to it.
+        How far back a follower keeps its own positions (``"own-motion"``: older stamps are clipped to
+        it) or the reference evaluated ahead of time (``"reference"``: older stamps are evaluated
+        directly) [s].
     mpc_q_track, mpc_r_rate, mpc_terminal_weight, mpc_accel_factor:
         MPC tracking weight, input-rate weight, terminal multiplier, and its acceleration bound as a
         multiple of ``a_max`` (the reference is timed at ``reference_speed * a_max``; the rest lets the
@@ -903,11 +904,15 @@ class _FaultStage:
 
     # -------------------------------------------------------------- commands
     def apply(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Dead robots stop, a safe stop stops everyone; the barrier filter keeps the rest off the lost robots.
+        """Dead robots stop, a safe stop stops everyone; after a loss the barriers keep the rest off everything.
 
-        (A barrier against the map's obstacles and between running robots was tried as well and
-        measured worse on paper-plant: the formation fought the walls of the passage, in-motion errors
-        of 3-9 m; the lost robots are the only hazards the planned path does not know.)
+        From the first loss on, each running robot slides round the lost robots (:func:`avoid_discs`)
+        and its command is then projected onto all its barriers at once: the lost robots, its nearest
+        running neighbours and the nearest obstacle (:func:`formplan.faults.project_half_planes`).
+        Before any loss nothing filters: the planned path knows every hazard. (An always-on barrier
+        against the walls with gain 1/s and 0.1 m margin was measured worse on paper-plant: the
+        formation fought the walls of the passage, in-motion errors of 3-9 m; the mutual and wall
+        barriers here use ``keep_apart_gain`` = 10/s, so they act only just before contact.)
         """
         from formplan.faults import (apart_constraints, avoid_discs, disc_constraints, obstacle_constraints,
                                      project_half_planes)
@@ -1019,11 +1024,7 @@ class NeighbourFollowers:
         self._dt = settings.dt
         self._steps = int(math.ceil(settings.prediction_horizon / settings.dt)) + 2
         self._history: np.ndarray | None = None
-        self._ref_times = np.full(self._steps, np.nan)      # ring of the reference at the last step times
-        self._ref_now: np.ndarray | None = None              # (n, 4) [p*, pdot*] at this step
-        self._ref_pv: np.ndarray | None = None
-        self._v_ref_prev: np.ndarray | None = None
-        self._ref_block: tuple[int, np.ndarray] | None = None
+        self._ref_block: tuple[int, np.ndarray] | None = None   # (first step, (steps, n, 4) [p*, pdot*])
         self._t0 = 0.0
 
     def __call__(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -1075,48 +1076,32 @@ class NeighbourFollowers:
         """
         if self.prediction != "reference":
             return
-        self._remember_reference(t)
-        now = self._ref_now[:, 2:]
-        if self._v_ref_prev is not None:
-            v[rows] += now[rows] - self._v_ref_prev[rows]
-        self._v_ref_prev = now
-
-    def _remember_reference(self, t: float) -> None:
-        """Evaluate every robot's reference target and velocity at this step's time, once, into a ring.
-
-        Message stamps are times of earlier exchanges, i.e. step times, so a stale message's stamp is
-        found in the ring of the last ``prediction_horizon`` seconds; older stamps are evaluated directly.
-        """
-        pv = self._reference_block(t)                                             # (n, 4)
-        if self._ref_pv is None:
-            self._ref_pv = np.zeros((self._steps,) + pv.shape)
-            self._t0 = t
-        k = int(self._slot(t))
-        self._ref_pv[k] = pv
-        self._ref_times[k] = t
-        self._ref_now = pv
-
-    def _reference_block(self, t: float) -> np.ndarray:
-        """``(n, 4)`` reference ``[p*, pdot*]`` at step time ``t``, evaluated 256 steps at a time.
-
-        One vectorised evaluation of the timed pose costs what a single one does (~0.1 ms), so the
-        step times ``k dt`` ahead are evaluated in blocks.
-        """
         k = int(round(t / self._dt))
-        blk = self._ref_block
-        if blk is None or not 0 <= k - blk[0] < len(blk[1]):
-            times = (k + np.arange(256)) * self._dt
-            blk = self._ref_block = (k, np.concatenate(self.reference.targets_and_velocities(times), axis=-1))
-        return blk[1][k - blk[0]]
+        then, now = self._reference_at(np.array([k - 1, k]) * self._dt)
+        v[rows] += now[rows, 2:] - then[rows, 2:]
 
-    def _reference_then(self, stamp: np.ndarray) -> np.ndarray:
-        """``(links, n, 4)``-indexable reference ``[p*, pdot*]`` at each stamp: ``(len(stamp), n, 4)``."""
-        k = self._slot(stamp)
-        out = self._ref_pv[k]
-        miss = self._ref_times[k] != stamp
+    def _reference_at(self, times: np.ndarray, robots: np.ndarray | None = None) -> np.ndarray:
+        """Reference ``[p*, pdot*]`` at ``times``: ``(len, n, 4)``, or ``(len, 4)`` for ``robots[j]`` at ``times[j]``.
+
+        Step times ``k dt`` (message stamps are times of earlier exchanges, so they are step times
+        too) come from a block evaluated once for 256 steps ahead and ``prediction_horizon`` behind:
+        one vectorised evaluation of the timed pose costs what a single one does (~0.1 ms). Other
+        times, and stamps older than the block, are evaluated directly.
+        """
+        times = np.asarray(times, float)
+        k = np.rint(times / self._dt).astype(np.int64)
+        blk = self._ref_block
+        if blk is None or not blk[0] <= k.max() < blk[0] + len(blk[1]):
+            first = int(k.max()) - self._steps
+            grid = (first + np.arange(self._steps + 256)) * self._dt
+            blk = self._ref_block = (first, np.concatenate(self.reference.targets_and_velocities(grid), axis=-1))
+        i = k - blk[0]
+        miss = (i < 0) | (i >= len(blk[1])) | (k * self._dt != times)
+        i = np.clip(i, 0, len(blk[1]) - 1)
+        out = blk[1][i] if robots is None else blk[1][i, robots]
         if miss.any():
-            ts = stamp[miss]
-            out[miss] = np.concatenate(self.reference.targets_and_velocities(ts), axis=-1)
+            direct = np.concatenate(self.reference.targets_and_velocities(times[miss]), axis=-1)   # (m, n, 4)
+            out[miss] = direct if robots is None else direct[np.arange(len(direct)), robots[miss]]
         return out
 
     def _remember(self, t: float, p: np.ndarray) -> None:
@@ -1169,8 +1154,7 @@ class NeighbourFollowers:
         view = self._view
         if self.prediction == "reference":
             snd = idx[m.sender]
-            links = np.arange(len(snd))
-            change = self._ref_now[snd] - self._reference_then(m.stamp)[links, snd]   # (links, 4)
+            change = self._reference_at(np.full(len(snd), t), snd) - self._reference_at(m.stamp, snd)  # (links, 4)
             view.position = m.position + change[:, :2]
             view.velocity = m.velocity + change[:, 2:]
             return view

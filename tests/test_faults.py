@@ -182,6 +182,25 @@ def test_message_prediction_setting_reaches_the_simulation_and_is_checked():
         SimulationSettings(message_prediction="psychic")
 
 
+def test_warm_start_adds_the_reference_velocity_change_of_the_step():
+    from formplan.simulate import NeighbourFollowers
+
+    fm = zhao_seven_agent()
+    st = SimulationSettings(hold_time=1.0)
+    ref = time_reference(TURN, fm, st)
+    fol = np.array(fm.followers)
+    for mode, expect_change in (("reference", True), ("none", False)):
+        nf = NeighbourFollowers(fm, design_stress(fm).omega, SimulationSettings(hold_time=1.0, message_prediction=mode),
+                                reference=ref)
+        for k in (0, 40, 41, 300):
+            v = np.ones((fm.n, 2))
+            nf._warm_start(0.05 * k, v, fol)
+            change = ref.velocities(0.05 * k) - ref.velocities(0.05 * (k - 1))
+            np.testing.assert_allclose(v[fol], 1.0 + (change[fol] if expect_change else 0.0), atol=1e-12)
+            np.testing.assert_array_equal(v[list(fm.leaders)], 1.0)      # the leaders' commands are current
+    assert np.abs(ref.velocities(0.05 * 41) - ref.velocities(0.05 * 40)).max() > 1e-4   # a real change
+
+
 def test_reference_prediction_is_exact_for_a_team_on_its_reference():
     """Messages whose contents are the reference at their stamps become the reference now, for any age."""
     from formplan.simulate import NeighbourFollowers
@@ -192,13 +211,11 @@ def test_reference_prediction_is_exact_for_a_team_on_its_reference():
     nf = NeighbourFollowers(fm, design_stress(fm).omega, st, reference=ref)
     m = nf.messages
     rng = np.random.default_rng(8)
-    for k in range(40):
+    for k in [30, 31, 32, 33, 34, 35, 279, 280, 300]:       # the last ones cross a block of 256 steps
         t = 0.05 * k
-        nf._remember_reference(t)
-        if k < 30:
-            continue
-        ages = 0.05 * rng.integers(0, 35, m.n_links)         # some older than the ring, some fresh
-        stamps = t - ages
+        ages = rng.integers(0, 35, m.n_links)              # steps; some older than the block, some fresh
+        stamps = 0.05 * (k - ages)                           # step times, as the simulation stamps them
+        stamps[:2] = t - 0.0123                              # and two off the step grid
         p_then, v_then = ref.targets_and_velocities(stamps)    # (links, n, 2)
         rows = np.arange(m.n_links)
         m.deliver(slice(None), p_then[rows, m.sender], v_then[rows, m.sender], stamps)
