@@ -461,21 +461,28 @@ def barrier(v: np.ndarray, normal: np.ndarray, h: np.ndarray, gain: float, mask:
         return v, act
     tang = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
     if side is None:
-        side = np.sign(np.einsum("ij,ij->i", tang, v))
-        side[side == 0] = 1.0
+        side = _lean(tang, v)
     v[act] += short[act, None] * (normal[act] + side[act, None] * tang[act])
     return v, act
+
+
+def _lean(tang: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(n,)`` +1 where the command leans along the tangent, -1 where against it (+1 on a tie)."""
+    side = np.sign(np.einsum("ij,ij->i", tang, v))
+    side[side == 0] = 1.0
+    return side
 
 
 def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float,
                 margin: float, gain: float, moving: np.ndarray, world=None) -> tuple[np.ndarray, np.ndarray]:
     """Barrier filter of velocity commands around static discs (the lost robots), see :func:`barrier`.
 
-    For robot ``i`` and disc ``c`` the barrier is ``h = |p_i - c| - (radius + r_c + margin)``. A robot
-    slides round a disc on the side its command leans to, unless a ``world`` says the robot would not
-    fit there (the passing point beside the disc, one robot diameter out, is nearer than ``radius +
-    margin`` to an obstacle) and the other side has more room. (A lost robot in paper-plant's wall gap left 0.42 m on the side the
-    command leaned to and 2.4 m on the other; sliding by the lean, the robot behind it stuck there.)
+    For robot ``i`` and disc ``c`` the barrier is :func:`disc_constraints`'. A robot slides round a
+    disc on the side its command leans to, unless a ``world`` says the robot would not fit there (the
+    passing point beside the disc, one robot diameter out, is nearer than ``radius + margin`` to an
+    obstacle) and the other side has more room. (A lost robot in paper-plant's wall gap left 0.42 m on
+    the side the command leaned to and 2.4 m on the other; sliding by the lean, the robot behind it
+    stuck there.)
 
     Parameters
     ----------
@@ -500,21 +507,19 @@ def avoid_discs(p: np.ndarray, v: np.ndarray, centres: np.ndarray, radii: np.nda
     """
     v = np.array(v, float)
     touched = np.zeros(len(v), bool)
-    for c, rc in zip(np.asarray(centres, float).reshape(-1, 2), np.asarray(radii, float).reshape(-1)):
-        d = p - c
-        dist = np.hypot(d[:, 0], d[:, 1])
-        nrm = d / np.maximum(dist, 1e-9)[:, None]
-        h = dist - (radius + rc + margin)
+    centres = np.asarray(centres, float).reshape(-1, 2)
+    radii = np.asarray(radii, float).reshape(-1)
+    normals, bounds = disc_constraints(p, centres, radii, radius, margin, 1.0)     # bound = -h
+    for c, rc, nrm, h in zip(centres, radii, normals, -bounds):
         side = None
-        if world is not None and world.obstacles and np.any(moving & (h < 1.0)):
+        if world is not None and world.obstacles:
             tang = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
             reach = rc + margin + 2.0 * radius
             room = world.signed_distance(np.concatenate([c + reach * tang, c - reach * tang]))
-            left, right = room[: len(p)], room[len(p):]
-            side = np.sign(np.einsum("ij,ij->i", tang, v))
-            side[side == 0] = 1.0
-            cramped = np.where(side > 0, left, right) < radius + margin      # the robot would not fit there
-            side = np.where(cramped & (np.where(side > 0, right, left) > np.where(side > 0, left, right)), -side, side)
+            side = _lean(tang, v)
+            here = np.where(side > 0, room[: len(p)], room[len(p):])     # room on the side it leans to
+            there = np.where(side > 0, room[len(p):], room[: len(p)])
+            side = np.where((here < radius + margin) & (there > here), -side, side)
         v, act = barrier(v, nrm, h, gain, moving, side=side)
         touched |= act
     return v, touched
