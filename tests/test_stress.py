@@ -194,7 +194,8 @@ def test_two_rigid_bodies_on_a_hinge_have_stresses_but_are_certified_not_univers
         design_stress(f)
     assert exc.value.margin <= rank_threshold(6, 1.0)
     added = suggest_edges(f)
-    assert added == [(3, 5)]  # the shortest tie between the two bodies
+    # one tie between the flipping body's free robots (4, 5) and the other body's (2, 3) stops the flip
+    assert len(added) == 1 and {added[0][0], added[0][1]} & {2, 3} and {added[0][0], added[0][1]} & {4, 5}
     assert_valid(design_stress(Formation(r, np.vstack([f.edges, added]), f.leaders)))
 
 

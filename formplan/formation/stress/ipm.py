@@ -29,12 +29,11 @@ The SDP of :mod:`.sdp` is the reference it is tested against.
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg import lapack as _lapack
 
 from formplan.formation.stress.problem import Progress, StressProblem, StressSolution, rank_threshold
 
@@ -122,22 +121,33 @@ class _TraceFree:
 class _StepLength:
     """Largest ``t`` with ``L L^T + t D >= 0`` for a dense Cholesky factor ``L`` (``inf`` when ``D >= 0``).
 
-    Dense eigensolver up to :data:`DENSE_MAX_N`; above, Lanczos on ``L^{-1} D L^{-T}`` started from the
-    extreme eigenvector of the previous call (the directions of successive iterations are alike).
+    Up to :data:`DENSE_MAX_N`: the smallest eigenvalue of ``L^{-1} D L^{-T}``, formed with the inverse
+    factor (two matrix products; the inverse is computed once per factor and shared by the predictor's
+    and the corrector's steps, which is several times faster than two triangular solves per step)
+    and found by LAPACK's ``dsyevr`` for that one eigenvalue. Above, Lanczos on ``L^{-1} D L^{-T}``
+    started from the extreme eigenvector of the previous call (the directions of successive
+    iterations are alike).
     """
 
     def __init__(self, n: int) -> None:
         self.n = n  # matrix size
         self.v0 = np.random.default_rng(0).normal(size=n)
+        self.chol: np.ndarray | None = None
+        self.inv: np.ndarray | None = None
 
-    def __call__(self, chol: np.ndarray, dmat, tol: float = 1e-6) -> float:
-        n = self.n
+    def factor(self, chol: np.ndarray) -> None:
+        """Use the lower Cholesky factor ``chol`` for the following calls."""
+        self.chol = chol
+        self.inv = None
+
+    def __call__(self, dmat, tol: float = 1e-6) -> float:
+        n, chol = self.n, self.chol
         if n <= DENSE_MAX_N:
+            if self.inv is None:
+                self.inv = np.tril(_lapack.dtrtri(chol, lower=1)[0])
             dd = dmat.toarray() if sp.issparse(dmat) else dmat
-            t1 = sla.solve_triangular(chol, dd, lower=True, check_finite=False)
-            t2 = sla.solve_triangular(chol, t1.T, lower=True, check_finite=False)
-            emin = float(sla.eigh(0.5 * (t2 + t2.T), eigvals_only=True, subset_by_index=[0, 0],
-                                  check_finite=False)[0])
+            t = self.inv @ dd @ self.inv.T
+            emin = float(_lapack.dsyevr(0.5 * (t + t.T), compute_v=0, range="I", il=1, iu=1)[0][0])
         else:
             trsv = sla.get_blas_funcs("trsv", (chol,))
             lt = np.asfortranarray(chol)
@@ -153,6 +163,20 @@ class _StepLength:
             # Lanczos approaches the extreme eigenvalue from inside the spectrum: allow for the rest
             emin = float(vals[0]) * (1.0 + 10 * tol)
         return np.inf if emin >= 0 else -1.0 / emin
+
+
+def _schur_solver(schur: np.ndarray):
+    """``v -> schur^{-1} v`` by Cholesky (LAPACK directly: the small solves are overhead-bound), or by
+    the pseudo-inverse when round-off has made ``schur`` indefinite."""
+    low, info = _lapack.dpotrf(schur, lower=1, clean=1)
+    if info:
+        return np.linalg.pinv(schur, hermitian=True).__matmul__
+
+    def solve_(v: np.ndarray) -> np.ndarray:
+        out, info_s = _lapack.dpotrs(low, v, lower=1)
+        return out
+
+    return solve_
 
 
 def _inner(a: np.ndarray, b) -> float:
@@ -229,12 +253,12 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     def gvec(g: np.ndarray) -> np.ndarray:  # b_e^T G b_e per edge
         return np.bincount(pe, weights=pv * g.ravel()[flat], minlength=m)
 
-    def gather(g: np.ndarray) -> np.ndarray:  # B = [b_e^T G b_f] (G symmetric), (m, m)
-        return inc @ np.ascontiguousarray((inc @ g).T)
+    def gather(ag: np.ndarray) -> np.ndarray:  # B = [b_e^T G b_f] from A G (G symmetric), (m, m)
+        return inc @ np.ascontiguousarray(ag.T)
 
-    def gvec_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """``b_e^T (A B) b_e`` per edge without forming ``A B`` (``B`` symmetric)."""
-        return np.einsum("ek,ek->e", inc @ a, inc @ b)
+    def gvec_product(aa: np.ndarray, ab: np.ndarray) -> np.ndarray:
+        """``b_e^T (A B) b_e`` per edge from ``A_rows A`` and ``A_rows B`` (``B`` symmetric)."""
+        return np.einsum("ek,ek->e", aa, ab)
 
     basis = _TraceFree(z, tau)
     p = basis.p
@@ -287,6 +311,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
                 status = "numerical error (lost positive definiteness)"
             break
         s_inv, _ = sla.lapack.dpotri(ls, lower=True)
+        step_x.factor(lx)
+        step_s.factor(ls)
         s_inv = np.tril(s_inv) + np.tril(s_inv, -1).T
         gap = float(np.sum(x * s_mat))
         lam = float(y[p])
@@ -309,40 +335,37 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         if progress is not None:
             progress(it, lam, gap)
         mu_c = gap / big_n
-        hmat = gather(x)
-        hmat *= gather(s_inv)
+        inc_x, inc_si = inc @ x, inc @ s_inv  # (m, N): rows b_e^T X, b_e^T S^{-1}
+        hmat = gather(inc_x)
+        hmat *= gather(inc_si)
         schur = np.empty((p + 1, p + 1))
         schur[:p, :p] = basis.congruence(hmat)
         del hmat
-        cross = -basis.rmv(gvec_product(x, s_inv))
+        cross = -basis.rmv(gvec_product(inc_x, inc_si))
         schur[:p, p] = cross
         schur[p, :p] = cross
         schur[p, p] = float(np.sum(x * s_inv))
-        try:
-            schur_solve = partial(sla.cho_solve, sla.cho_factor(schur, lower=True, check_finite=False),
-                                  check_finite=False)
-        except np.linalg.LinAlgError:
-            schur_solve = np.linalg.pinv(schur, hermitian=True).__matmul__
+        schur_solve = _schur_solver(schur)
 
         # predictor (sigma = 0): dX_a = -X - X dS_a S^{-1}
         dy_a = schur_solve(b)
         ds_a = ds_of(dy_a)
         dx_a = -x - times(ds_a, x).T @ s_inv
         dx_a = 0.5 * (dx_a + dx_a.T)
-        ap = min(1.0, step_x(lx, dx_a, 1e-3))
-        ad = min(1.0, step_s(ls, ds_a, 1e-3))
+        ap = min(1.0, step_x(dx_a, 1e-3))
+        ad = min(1.0, step_s(ds_a, 1e-3))
         mu_aff = (gap + ap * float(np.sum(dx_a * s_mat)) + ad * _inner(x, ds_a)
                   + ap * ad * _inner(dx_a, ds_a)) / big_n
         sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** 3
         # corrector: phi = (sigma mu I - dX_a dS_a) S^{-1}
         r_phi = sigma * mu_c * eye - times(ds_a, dx_a).T
-        a_phi = np.concatenate([-basis.rmv(gvec_product(r_phi, s_inv)), [float(np.sum(r_phi * s_inv))]])
+        a_phi = np.concatenate([-basis.rmv(gvec_product(inc @ r_phi, inc_si)), [float(np.sum(r_phi * s_inv))]])
         dy = schur_solve(r_p - (a_phi - ax))
         ds = ds_of(dy)
         dx = (r_phi - times(ds, x).T) @ s_inv - x
         dx = 0.5 * (dx + dx.T)
-        ap = min(1.0, STEP_FRACTION * step_x(lx, dx))
-        ad = min(1.0, STEP_FRACTION * step_s(ls, ds))
+        ap = min(1.0, STEP_FRACTION * step_x(dx))
+        ad = min(1.0, STEP_FRACTION * step_s(ds))
         x = x + ap * dx
         x = 0.5 * (x + x.T)
         y = y + ad * dy
