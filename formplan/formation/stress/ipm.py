@@ -44,6 +44,9 @@ STEP_FRACTION = 0.98
 #: eigensolver; above, ``dS`` is sparse and the step comes from Lanczos on ``L^{-1} D L^{-T}``.
 DENSE_MAX_N = 200
 
+#: Up to this size the rows ``b_e`` are multiplied as a dense matrix.
+SMALL_N = 24
+
 #: The iteration stops once the duality gap has shrunk by less than this factor over
 #: :data:`STALL_ITERATIONS` iterations with the relative gap already below :data:`STALL_REL_GAP`:
 #: round-off then dominates the steps.
@@ -144,7 +147,7 @@ class _StepLength:
         n, chol = self.n, self.chol
         if n <= DENSE_MAX_N:
             if self.inv is None:
-                self.inv = np.tril(_lapack.dtrtri(chol, lower=1)[0])
+                self.inv = _lapack.dtrtri(chol, lower=1)[0]  # the factor's upper triangle is zero
             dd = dmat.toarray() if sp.issparse(dmat) else dmat
             t = self.inv @ dd @ self.inv.T
             emin = float(_lapack.dsyevr(0.5 * (t + t.T), compute_v=0, range="I", il=1, iu=1)[0][0])
@@ -227,6 +230,9 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     big_n = inc.shape[1]
     eye = np.eye(big_n)
     dense = big_n <= DENSE_MAX_N
+    # products with the rows: sparse, but dense where the matrix is so small that the sparse products'
+    # fixed cost dominates
+    inc_op = inc.toarray() if big_n <= SMALL_N else inc
     # every product b_e[c] b_e[c'] of a row's entries, as (edge, flat index c N + c', value)
     coo = inc.tocoo()
     order = np.argsort(coo.row, kind="stable")
@@ -254,7 +260,7 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         return np.bincount(pe, weights=pv * g.ravel()[flat], minlength=m)
 
     def gather(ag: np.ndarray) -> np.ndarray:  # B = [b_e^T G b_f] from A G (G symmetric), (m, m)
-        return inc @ np.ascontiguousarray(ag.T)
+        return inc_op @ np.ascontiguousarray(ag.T)
 
     def gvec_product(aa: np.ndarray, ab: np.ndarray) -> np.ndarray:
         """``b_e^T (A B) b_e`` per edge from ``A_rows A`` and ``A_rows B`` (``B`` symmetric)."""
@@ -313,7 +319,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         s_inv, _ = sla.lapack.dpotri(ls, lower=True)
         step_x.factor(lx)
         step_s.factor(ls)
-        s_inv = np.tril(s_inv) + np.tril(s_inv, -1).T
+        s_inv += s_inv.T  # the upper triangle was zero (clean factor)
+        s_inv.flat[::big_n + 1] *= 0.5
         gap = float(np.sum(x * s_mat))
         lam = float(y[p])
         last_ub, last = lam + gap, (x, y, s_mat)
@@ -335,7 +342,7 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         if progress is not None:
             progress(it, lam, gap)
         mu_c = gap / big_n
-        inc_x, inc_si = inc @ x, inc @ s_inv  # (m, N): rows b_e^T X, b_e^T S^{-1}
+        inc_x, inc_si = inc_op @ x, inc_op @ s_inv  # (m, N): rows b_e^T X, b_e^T S^{-1}
         hmat = gather(inc_x)
         hmat *= gather(inc_si)
         schur = np.empty((p + 1, p + 1))
@@ -359,7 +366,7 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** 3
         # corrector: phi = (sigma mu I - dX_a dS_a) S^{-1}
         r_phi = sigma * mu_c * eye - times(ds_a, dx_a).T
-        a_phi = np.concatenate([-basis.rmv(gvec_product(inc @ r_phi, inc_si)), [float(np.sum(r_phi * s_inv))]])
+        a_phi = np.concatenate([-basis.rmv(gvec_product(inc_op @ r_phi, inc_si)), [float(np.sum(r_phi * s_inv))]])
         dy = schur_solve(r_p - (a_phi - ax))
         ds = ds_of(dy)
         dx = (r_phi - times(ds, x).T) @ s_inv - x

@@ -212,6 +212,14 @@ def from_omega(formation: Formation, omega: Any, *, tol: float = DEFAULT_TOL, me
     report = verify(formation, omega, tol=tol)
     if not report.passed:
         raise StressInfeasibleError([f"{c.name}: {c.message}" for c in report.failures])
+    return _design(formation, omega, report, method, solver, status, solve_time, iterations, margin_gap,
+                   objective, certificate)
+
+
+def _design(formation: Formation, omega: Any, report: VerifyReport, method: str, solver: str, status: str,
+            solve_time: float, iterations: int, margin_gap: float, objective: str,
+            certificate: tuple[StressSolution, StressProblem] | None) -> StressDesign:
+    """The :class:`StressDesign` of a stress matrix that passed ``report`` (see :func:`from_omega`)."""
     om = as_matrix(omega, formation.n)
     om = 0.5 * (om + om.T)
     i, j = edge_indices(formation)
@@ -287,9 +295,8 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
         raise StressSolverError(f"{sol.solver} returned a stress that fails verification (margin "
                                 f"{sol.margin:.3g}): " + "; ".join(f"{c.name}: {c.message}" for c in report.failures))
     gap = sol.gap if pb.objective == "margin" else float("nan")
-    return from_omega(formation, omega, tol=tol, method="ipm" if sol.solver == "ipm" else "sdp",
-                      solver=sol.solver, status=sol.status, solve_time=elapsed, iterations=sol.iterations,
-                      margin_gap=gap, objective=pb.objective, certificate=(sol, best[1]))
+    return _design(formation, omega, report, "ipm" if sol.solver == "ipm" else "sdp", sol.solver, sol.status,
+                   elapsed, sol.iterations, gap, pb.objective, (sol, best[1]))
 
 
 def warm_start(pb: StressProblem, weights: np.ndarray) -> np.ndarray | None:
