@@ -626,7 +626,8 @@ def test_edge_scores_rank_the_edge_that_raises_the_margin_most_first():
     cand = candidate_edges(f, k=6, radius=10.0)
     scores = edge_scores(pb, sol, cand)
     gain = [design_stress(Formation(f.r, np.vstack([f.edges, c]), f.leaders)).margin - d.margin for c in cand]
-    assert int(np.argmax(scores)) == int(np.argmax(gain))
+    # Zhao's shape is mirror-symmetric, so mirror candidates tie in both: compare the gains, not the indices
+    assert gain[int(np.argmax(scores))] == pytest.approx(max(gain), rel=1e-6)
     assert min(gain) >= -1e-9  # an added edge never lowers the optimum
 
 

@@ -143,6 +143,21 @@ class _StepLength:
         self.chol = chol
         self.inv = None
 
+    def bracket(self, base: np.ndarray, dmat, levels: int = 4) -> float:
+        """A lower bound within ``2^-levels`` of ``min(1, t_max)``, ``t_max`` the largest ``t`` with
+        ``base + t D >= 0`` (``base`` positive definite, dense), by Cholesky tests of the trial points."""
+        dd = dmat.toarray() if sp.issparse(dmat) else dmat
+        if not _lapack.dpotrf(base + dd, lower=1)[1]:
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(levels):
+            mid = 0.5 * (lo + hi)
+            if _lapack.dpotrf(base + mid * dd, lower=1)[1]:
+                hi = mid
+            else:
+                lo = mid
+        return lo
+
     def __call__(self, dmat, tol: float = 1e-6) -> float:
         n, chol = self.n, self.chol
         if n <= DENSE_MAX_N:
@@ -359,8 +374,14 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         ds_a = ds_of(dy_a)
         dx_a = -x - times(ds_a, x).T @ s_inv
         dx_a = 0.5 * (dx_a + dx_a.T)
-        ap = min(1.0, step_x(dx_a, 1e-3))
-        ad = min(1.0, step_s(ds_a, 1e-3))
+        if dense:
+            # the predictor's steps only set the centring (Mehrotra's sigma): a bracket by Cholesky tests
+            # is accurate enough there and several times cheaper than the eigenvalue
+            ap = step_x.bracket(x, dx_a)
+            ad = step_s.bracket(s_mat, ds_a)
+        else:
+            ap = min(1.0, step_x(dx_a, 1e-3))
+            ad = min(1.0, step_s(ds_a, 1e-3))
         mu_aff = (gap + ap * float(np.sum(dx_a * s_mat)) + ad * _inner(x, ds_a)
                   + ap * ad * _inner(dx_a, ds_a)) / big_n
         sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** 3
