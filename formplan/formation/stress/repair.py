@@ -231,8 +231,9 @@ def repair(formation: Formation, *, min_margin: float = 0.0, objective: str = "m
             start = warm_start(pb, np.r_[warm.weights, np.zeros(len(fm.edges) - k_old)])
         solves += 1
         try:
+            # with a goal, the followers objective's reweighting stops once the design meets it
             d = design_problem(fm, pb, method=method, reweights=FOLLOWER_REWEIGHTS if scale is None else reweights,
-                               start=start)
+                               start=start, enough=reached if measure is not None else None)
             return d, d.certificate[1], d.certificate[0]
         except StressInfeasibleError as exc:
             cert = exc.certificate

@@ -234,7 +234,8 @@ def _design(formation: Formation, omega: Any, report: VerifyReport, method: str,
 
 def design_problem(formation: Formation, pb: StressProblem, *, method: str = "auto", solver: str | None = None,
                    tol: float = DEFAULT_TOL, progress: Progress | None = None,
-                   reweights: int = FOLLOWER_REWEIGHTS, start: np.ndarray | None = None) -> StressDesign:
+                   reweights: int = FOLLOWER_REWEIGHTS, start: np.ndarray | None = None,
+                   enough: Callable[[StressDesign], bool] | None = None) -> StressDesign:
     """Solve a built problem, verify the stress and wrap it (see the module docstring).
 
     For the ``"followers"`` objective the followers' block is scaled by its own diagonal ``D`` (the
@@ -243,6 +244,8 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
     scale fixed in advance cannot target: at most ``reweights`` times, starting from ``pb.scale``
     (:func:`follower_scale` of an earlier design warm-starts it). ``start`` (coefficients in
     ``pb``'s basis, see :func:`warm_start`) starts the interior point from an earlier stress.
+    ``enough`` (a caller's goal on the design, a settling time say) stops the reweighting as soon as
+    the design at hand meets it.
 
     Raises
     ------
@@ -260,10 +263,41 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
                                "--suggest-edges)")
     options: dict[str, Any] = {"rel_gap": FOLLOWER_REL_GAP} if pb.objective == "followers" else {}
     sol = run_backends(pb, method, solver, progress, **options, **({} if start is None else {"start": start}))
-    best = (sol, pb)
+
+    def finish(best: tuple[StressSolution, StressProblem]) -> StressDesign:
+        sol = best[0]
+        elapsed = time.perf_counter() - t0
+        bound = sol.margin + sol.gap if np.isfinite(sol.gap) else sol.margin
+        if sol.infeasible:
+            raise infeasible_error(formation, bound, certificate=best)
+        omega = stress_matrix(formation.n, formation.edges, sol.weights)
+        omega *= (formation.n - 3) / float(np.trace(omega))
+        report = verify(formation, omega, tol=tol)
+        if not report.passed:
+            if {c.name for c in report.failures} <= {"rank", "followers_pd"}:
+                # The optimum itself is rank deficient to working precision: the graph is (numerically)
+                # not universally rigid for this shape.
+                raise infeasible_error(formation, bound, at_threshold=report["rank"].passed, certificate=best)
+            # The optimiser claimed success but the matrix fails a check: never hand that out.
+            raise StressSolverError(f"{sol.solver} returned a stress that fails verification (margin "
+                                    f"{sol.margin:.3g}): "
+                                    + "; ".join(f"{c.name}: {c.message}" for c in report.failures))
+        gap = sol.gap if pb.objective == "margin" else float("nan")
+        return _design(formation, omega, report, "ipm" if sol.solver == "ipm" else "sdp", sol.solver, sol.status,
+                       elapsed, sol.iterations, gap, pb.objective, (sol, best[1]))
+
+    best, done = (sol, pb), None
     if pb.objective == "followers" and not sol.infeasible:
         fol = list(formation.followers)
         for _ in range(reweights):
+            if enough is not None:
+                try:
+                    done = finish(best)
+                except (StressInfeasibleError, StressSolverError):
+                    done = None
+                if done is not None and enough(done):
+                    break
+                done = None
             omega = stress_matrix(formation.n, formation.edges, best[0].weights)
             gamma = np.diag(omega)[fol]
             if np.any(gamma <= 0):
@@ -278,25 +312,7 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
                     best = (s2, nxt)
                 break
             best = (s2, nxt)
-    sol = best[0]
-    elapsed = time.perf_counter() - t0
-    bound = sol.margin + sol.gap if np.isfinite(sol.gap) else sol.margin
-    if sol.infeasible:
-        raise infeasible_error(formation, bound, certificate=best)
-    omega = stress_matrix(formation.n, formation.edges, sol.weights)
-    omega *= (formation.n - 3) / float(np.trace(omega))
-    report = verify(formation, omega, tol=tol)
-    if not report.passed:
-        if {c.name for c in report.failures} <= {"rank", "followers_pd"}:
-            # The optimum itself is rank deficient to working precision: the graph is (numerically)
-            # not universally rigid for this shape.
-            raise infeasible_error(formation, bound, at_threshold=report["rank"].passed, certificate=best)
-        # The optimiser claimed success but the matrix fails a check: never hand that out.
-        raise StressSolverError(f"{sol.solver} returned a stress that fails verification (margin "
-                                f"{sol.margin:.3g}): " + "; ".join(f"{c.name}: {c.message}" for c in report.failures))
-    gap = sol.gap if pb.objective == "margin" else float("nan")
-    return _design(formation, omega, report, "ipm" if sol.solver == "ipm" else "sdp", sol.solver, sol.status,
-                   elapsed, sol.iterations, gap, pb.objective, (sol, best[1]))
+    return done if done is not None else finish(best)
 
 
 def warm_start(pb: StressProblem, weights: np.ndarray) -> np.ndarray | None:
