@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/bench_planner.py [--scenario table1] [--seeds 30] [--time 1.0] [--limit 5] [--cap 1.5]
+        [--shortcut none]
 
 For every seed the planners run interleaved (APF-RRT* with eq. (8) as printed, APF-RRT* with its
 field saturated at ``--cap`` steps, goal-biased RRT* without the field, stock C++ RRT*), in two
@@ -19,6 +20,10 @@ Two runs per planner and seed:
    clearance, re-checked at fine resolution with the scenario's true checker.
 2. final cost at a fixed time: anytime planning for ``--time`` seconds; path cost and minimum
    clearance.
+
+Lengths, costs and clearances are those of the planner's own path: ``formplan.planning.plan`` shortcuts
+a path by default (string pulling that keeps up to ``mission.clearance``), which would measure the
+shortcut instead of the planner (``--shortcut pull`` shows that path's figures).
 
 Everything runs on one ``SpaceInformation`` with the same validity checker and batched motion
 validator. Medians are printed side by side with the planner's targets: time to first solution no worse than
@@ -60,6 +65,14 @@ def settings_for(kind: str, extent: float, args: argparse.Namespace) -> dict:
     return {"range": 0.2 * extent, "goal_bias": 0.05, **apf}
 
 
+def run_planner(sc, name: str, prob, seed: int, time_limit: float, first: bool, shortcut: str = "none",
+                **options):
+    """One seeded run of planner ``name`` on the shared problem ``prob``: a ``PlanResult`` whose length and
+    clearance are the planner's own path (``shortcut="none"``) unless a shortcut method is named."""
+    return plan(sc, name, time_limit=time_limit, seed=seed, stop_at_first=first, problem=prob, max_iterations=None,
+                shortcut=shortcut, **options)
+
+
 def run(args: argparse.Namespace) -> int:
     ou.setLogLevel(ou.LOG_NONE)
     sc = load_scenario(args.scenario)
@@ -74,8 +87,7 @@ def run(args: argparse.Namespace) -> int:
         for seed in range(1, args.seeds + 1):
             for key, name, extra in PLANNERS:  # interleaved: drifts in machine load hit every planner alike
                 popts = {**opts, **({"max_repulsion": args.cap} if extra == "cap" else extra)}
-                r = plan(sc, name, time_limit=args.limit, seed=seed, stop_at_first=True, problem=prob,
-                         max_iterations=None, **popts)
+                r = run_planner(sc, name, prob, seed, args.limit, True, args.shortcut, **popts)
                 row = rows.setdefault((kind, key), {k: [] for k in ("ttfs", "cpu", "iters", "clr1", "cost",
                                                                     "clr", "ok", "len1")})
                 row["ok"].append(r.solved)
@@ -85,8 +97,7 @@ def run(args: argparse.Namespace) -> int:
                 row["clr1"].append(r.min_clearance if r.solved else np.nan)
                 row["len1"].append(r.length if r.solved else np.nan)
                 if args.time > 0:
-                    f = plan(sc, name, time_limit=args.time, seed=seed, stop_at_first=False, problem=prob,
-                             max_iterations=None, **popts)
+                    f = run_planner(sc, name, prob, seed, args.time, False, args.shortcut, **popts)
                     row["cost"].append(f.cost if f.solved else np.nan)
                     row["clr"].append(f.min_clearance if f.solved else np.nan)
             print(f"  {kind} seed {seed}/{args.seeds} done ({time.perf_counter() - t_start:.0f} s)", file=sys.stderr)
@@ -97,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
 
     load_end = os.getloadavg()
     print(f"\nscenario {sc.name}: {args.seeds} seeds per planner and setting, first-solution limit {args.limit:g} s, "
-          f"fixed time {args.time:g} s, same checker for all; {os.cpu_count()} cores, load average (1, 5, 15 min) "
+          f"fixed time {args.time:g} s, same checker for all, shortcut {args.shortcut}; {os.cpu_count()} cores, "
+          "load average (1, 5, 15 min) "
           f"{', '.join(f'{x:.1f}' for x in load_start)} at the start, {', '.join(f'{x:.1f}' for x in load_end)} "
           "at the end\n")
     head = (f"{'setting':<7} {'planner':<18} {'solved':>7} {'ttfs med [ms]':>14} {'cpu med [ms]':>13} "
@@ -150,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--influence", type=float, default=None, help="APF influence range R [m] (default: the scenario's)")
     p.add_argument("--cap", type=float, default=1.5,
                    help="max_repulsion of the capped APF-RRT* row, in steps (default 1.5, table1's setting)")
+    p.add_argument("--shortcut", choices=("none", "pull", "ompl"), default="none",
+                   help="measure the planner's own path (none, the default) or the path formplan plan returns "
+                        "after shortcutting it (pull, ompl)")
     return run(p.parse_args(argv))
 
 
