@@ -196,6 +196,8 @@ class APFRRTstar(ob.Planner):
         self._ustream = None
         self._ustream_rng = None
         self._metric: SpaceMetric | None = None
+        self._resolved_key: tuple[APFRRTstarSettings, float] | None = None
+        self._resolved: APFRRTstarSettings | None = None
         self._reset_tree()
         self._reset_stats()
 
@@ -316,12 +318,19 @@ class APFRRTstar(ob.Planner):
     def effective_settings(self) -> APFRRTstarSettings:
         """The settings a ``solve`` runs with: every ``None`` of a scale-dependent field replaced by its
         rule for this space (:func:`~ompl_planners.apfrrtstar.settings.resolve_scale`)."""
-        return resolve_scale(self.settings, self._si.getMaximumExtent())
+        extent = float(self._si.getMaximumExtent())
+        key = self._resolved_key
+        if key is None or key[0] is not self.settings or key[1] != extent:
+            # resolving re-validates every field; the settings are frozen, so one answer serves them
+            self._resolved = resolve_scale(self.settings, extent)
+            self._resolved_key = (self.settings, extent)
+        return self._resolved
 
-    def _steering(self, plane: bool = False) -> Steer:
-        """The steering rule of eqs. (6)-(8) over the current tree and settings (see
-        :func:`~ompl_planners.apfrrtstar.steering.make_steering`); ``plane``: the float version for ``R^2``."""
-        s = self.effective_settings()
+    def _steering(self, plane: bool = False, settings: APFRRTstarSettings | None = None) -> Steer:
+        """The steering rule of eqs. (6)-(8) over the current tree and ``settings`` (default: the effective
+        settings; see :func:`~ompl_planners.apfrrtstar.steering.make_steering`); ``plane``: the float
+        version for ``R^2``."""
+        s = settings if settings is not None else self.effective_settings()
         field = None
         if self._field_info is not None and s.k_rep > 0.0:
             field = PotentialField(self._field_info, self._nodes, s.influence_range, cutoff_query=self._shortcuts)
@@ -473,9 +482,10 @@ class APFRRTstar(ob.Planner):
         knearest = s.rewire == "knearest"
         lipschitz = s.clearance_lipschitz if self.obstacle_info is not None else None  # known for obstacle_info only
         adapter = self.extension_adapter
-        steer = self._steering(plane)
+        steer = self._steering(plane, s)
         add_node, reparent = nodes.add, nodes.reparent
         clr_lb = nodes.clearance_lb
+        umin = np.minimum.reduce  # ndarray.min without its Python wrapper
         if plane and goal_vec is not None and goal_threshold >= 0.0:
             g0, g1 = float(goal_vec[0]), float(goal_vec[1])
 
@@ -526,7 +536,7 @@ class APFRRTstar(ob.Planner):
             d_new = None
             if repelled:
                 d_new = dist_all(n, x_new)
-                if float(d_new.min()) < min_sep:
+                if umin(d_new) < min_sep:
                     if goal_sample and one_goal:
                         goal_failed.add(i_near)  # more nodes only bring a neighbour closer
                     continue  # a strong field points the same way whatever the sample: no duplicate nodes
@@ -570,10 +580,9 @@ class APFRRTstar(ob.Planner):
                     near.append(i_near)
                 d_near = d_new[near].tolist()
                 c_edge = d_near if path_length else edge_costs(nodes.states[near], x_new).tolist()
-                c_near = [costs[j] for j in near]
 
                 # choose parent: cheapest cost-to-come whose edge is free (checked lazily in cost order)
-                through = [c + e for c, e in zip(c_near, c_edge)]
+                through = [costs[j] + e for j, e in zip(near, c_edge)]
                 checked: dict[int, bool] = {}
                 parent_pos = -1
                 for pos in sorted(range(len(near)), key=through.__getitem__):  # stable, as argsort(kind="stable")
@@ -588,7 +597,7 @@ class APFRRTstar(ob.Planner):
                 if lipschitz is not None:
                     # best bound from the neighbours' known clearances (within one step: the bound from a
                     # farther node is rarely better, and a pass over every node costs more than it saves)
-                    lb = max(clr_lb[j] - lipschitz * e for j, e in zip(near, d_near))
+                    lb = max([clr_lb[j] - lipschitz * e for j, e in zip(near, d_near)])
                 i_new = add_node(x_new, parent, through[parent_pos], lb)
                 c_new = through[parent_pos]
 
