@@ -151,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line (defaults: table1, 30 seeds, the planner's own path)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="table1", help="scenario name or YAML path (default: table1)")
     p.add_argument("--seeds", type=int, default=30, help="seeds per planner and setting (default 30)")
@@ -165,7 +166,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shortcut", choices=("none", "pull", "ompl"), default="none",
                    help="measure the planner's own path (none, the default) or the path formplan plan returns "
                         "after shortcutting it (pull, ompl)")
-    return run(p.parse_args(argv))
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -7,14 +7,13 @@ fails here by name; the seeded rows below fail when the problem changes in a way
 
 from __future__ import annotations
 
-import argparse
 import math
 
 import numpy as np
 import pytest
 from ompl import util as ou
 
-from benchmarks.bench_planner import run_planner, settings_for
+from benchmarks.bench_planner import parser, run_planner, settings_for
 from formplan.planning import build_problem
 from formplan.planning.plan import verify_path
 from formplan.scenario import load_scenario
@@ -90,7 +89,9 @@ STOCK_FIRST_PATHS = {1: (690, 72, 0.20998631559581243), 2: (269, 62, 0.024079466
 @pytest.mark.parametrize("seed", sorted(STOCK_FIRST_PATHS))
 def test_benchmark_measures_the_planners_own_first_path(table1, seed):
     sc, prob = table1
-    opts = settings_for("paper", 0.0, argparse.Namespace(k_rep=None, influence=None))
+    args = parser().parse_args([])
+    assert args.shortcut == "none"  # the command line measures the planner's own path unless told
+    opts = settings_for("paper", 0.0, args)
     assert opts == {"range": 3.0, "goal_bias": 0.3}
     r = run_planner(sc, "rrtstar", prob, seed, 5.0, True, **opts)
     assert r.solved and r.shortcut == "none" and r.raw_path is None
