@@ -16,9 +16,11 @@ from formplan.commands import _args
 from formplan.commands._output import staged_output
 from formplan.planning import (
     SHORTCUT_METHODS,
+    CentreMap,
     SmoothingSettings,
     all_planner_names,
     build_problem,
+    centre_map,
     check_planner_name,
     plan,
     smooth_path,
@@ -84,12 +86,13 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     name = check_planner_name(args.planner or sc.planner.name)
     out = Path(args.out) if args.out else Path(f"plan-{sc.name}")
-    why = unreachable_reason(sc)  # told at once, before any output or planning
+    cmap = centre_map(sc) if sc.mission.mode == "formation" else None
+    why = unreachable_reason(sc, cmap)  # told at once, before any output or planning
     if why:
         print(f"formplan plan: {why}", file=sys.stderr)
         return 1
     with staged_output(out, OUTPUTS, args.force) as stage:  # refused or unwritable: before any planning
-        solved = _plan(args, sc, name, stage)
+        solved = _plan(args, sc, name, stage, cmap)
     print(f"wrote           {out / 'plan.json'}, {out / 'path.png'}")
     if not solved:
         print("no path found", file=sys.stderr)
@@ -97,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan(args: argparse.Namespace, sc, name: str, out: Path) -> bool:
+def _plan(args: argparse.Namespace, sc, name: str, out: Path, cmap: CentreMap | None = None) -> bool:
     """Plan, smooth, print the summary and write plan.json and path.png into ``out``; True when solved."""
     # here, not at the top: every CLI start imports this module, and the report's matplotlib is a
     # measured part of that start-up (the planning stack is loaded at start-up by other commands anyway)
@@ -107,7 +110,8 @@ def _plan(args: argparse.Namespace, sc, name: str, out: Path) -> bool:
     prob = build_problem(sc)
     time_limit = float(args.time if args.time is not None else sc.planner.time_limit)
     res = _with_progress(lambda: plan(sc, name, time_limit=time_limit, seed=args.seed,
-                                      stop_at_first=args.first, problem=prob, shortcut=args.shortcut), time_limit)
+                                      stop_at_first=args.first, problem=prob, shortcut=args.shortcut, centre=cmap),
+                         time_limit)
     sm = None
     if res.solved and sc.planner.smooth and not args.no_smooth:
         sm = smooth_path(res.path, prob.checker, prob.reach, SmoothingSettings.for_scenario(sc))

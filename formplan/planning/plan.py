@@ -23,6 +23,7 @@ from formplan.errors import FormplanError
 from formplan.planning.adapters import FormationAdapter
 from formplan.planning.corridor import (
     CORRIDOR_OPTIONS,
+    CentreMap,
     CorridorSettings,
     centre_map,
     corridor_path,
@@ -300,7 +301,8 @@ def apf_options(scenario: Scenario, problem: PlanningProblem, adapt: bool = True
 def plan(scenario: Scenario, planner: str | None = None, time_limit: float | None = None,
          seed: int | None = None, stop_at_first: bool = False, check_step: float | None = None,
          problem: PlanningProblem | None = None, adapt: bool = True, check_reachable: bool = False,
-         shortcut: str = "pull", clearance: float | None = None, **planner_options: Any) -> PlanResult:
+         shortcut: str = "pull", clearance: float | None = None, centre: CentreMap | None = None,
+         **planner_options: Any) -> PlanResult:
     """Plan ``scenario`` with the named planner.
 
     Parameters
@@ -335,6 +337,11 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     clearance:
         Clearance [m] a shortcut keeps wherever the planner's path had it (default:
         :func:`mission_clearance`).
+    centre:
+        The scenario's centre map (:func:`~formplan.planning.corridor.centre_map` with its default
+        heading step and resolution) when the caller has built it already, for a reachability check of
+        its own say: the check and the corridor planner reuse it instead of building it again (a
+        corridor planner given another heading step or resolution builds its own).
     **planner_options:
         Overrides of the options :func:`apf_options` gives: any field of
         :class:`ompl_planners.APFRRTstarSettings` (``range``, ``goal_bias``, ``k_rep``, ``max_iterations``,
@@ -360,10 +367,11 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
     if name in FORMATION_PLANNERS and scenario.mission.mode != "formation":
         name = "apfrrtstar"  # a point robot's corridor is its own path: APF-RRT* plans it directly
     if name in FORMATION_PLANNERS:
-        return _plan_corridor(scenario, time_limit, seed, stop_at_first, step, problem, adapt, planner_options)
+        return _plan_corridor(scenario, time_limit, seed, stop_at_first, step, problem, adapt, planner_options,
+                              centre)
     if check_reachable and scenario.mission.mode == "formation":
         t0 = time.perf_counter()
-        cm = centre_map(scenario)
+        cm = centre or centre_map(scenario)
         reach = cm.reachability(scenario.pose("start")[:2], scenario.pose("goal")[:2])
         if not reach.reachable:
             return _unreachable(name, reachability_message(scenario, reach), time.perf_counter() - t0, seed, step,
@@ -436,7 +444,8 @@ def _unreachable(name: str, message: str, seconds: float, seed: int, step: float
 
 
 def _plan_corridor(scenario: Scenario, time_limit: float, seed: int, stop_at_first: bool, step: float,
-                   problem: PlanningProblem | None, adapt: bool, options: dict[str, Any]) -> PlanResult:
+                   problem: PlanningProblem | None, adapt: bool, options: dict[str, Any],
+                   centre: CentreMap | None = None) -> PlanResult:
     """The corridor planner (:mod:`formplan.planning.corridor`) as a :class:`PlanResult`; when its path
     fails verification and ``fallback`` is set, the pose-space APF-RRT* in the time left."""
     unknown = sorted(set(options) - set(CORRIDOR_OPTIONS))
@@ -444,8 +453,11 @@ def _plan_corridor(scenario: Scenario, time_limit: float, seed: int, stop_at_fir
         raise TypeError(f"plan: unknown option {unknown[0]!r} for the corridor planner; its options: "
                         f"{', '.join(CORRIDOR_OPTIONS)}")
     settings = CorridorSettings(**options)
+    default = CorridorSettings()
+    if (settings.heading_step, settings.resolution) != (default.heading_step, default.resolution):
+        centre = None  # a map built with other settings than the default ones
     t0, c0 = time.perf_counter(), time.process_time()
-    out = corridor_path(scenario, settings, time_limit, seed, stop_at_first)
+    out = corridor_path(scenario, settings, time_limit, seed, stop_at_first, cmap=centre)
     solve_time = time.perf_counter() - t0
     if not out.reachability.reachable:
         return _unreachable("corridor", out.message, solve_time, seed, step, scenario.pose_dim)
