@@ -17,6 +17,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from ompl import util as ou
 from tqdm import tqdm
 
 from formplan.commands import _args
@@ -95,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
     from formplan.report import comparison, write_report
 
     t_start = time.perf_counter()
+    ou.setLogLevel(ou.LOG_WARN)  # OMPL's per-solve "Info:" lines are not the run's output (formplan plan does the same)
     sc = load_scenario(args.scenario)
     out = _out_dir(args, sc.name)
     plan_kwargs = {"check_reachable": True}  # an unreachable goal is told before the time limit is spent
