@@ -33,6 +33,11 @@ class Disc(Free):
         return np.linalg.norm(np.atleast_2d(q)[:, :2] - self.c, axis=1) - self.r
 
 
+def _cross2(u: np.ndarray, v: np.ndarray) -> float:
+    """The z component of the cross product of two plane vectors (numpy 2 deprecates np.cross on 2-vectors)."""
+    return float(u[0] * v[1] - u[1] * v[0])
+
+
 def test_corner_piece_joins_the_segments_with_matching_tangent_and_zero_curvature():
     a, p, b = np.array([0.0, 0.0]), np.array([4.0, 0.0]), np.array([4.0, 3.0])
     pos, d1, d2 = corner_bezier(a, p, b, np.array([0.0, 0.5, 1.0]))
@@ -178,8 +183,8 @@ def test_pose_path_is_g2_at_the_joins_contact_free_and_rate_limited(mini):
     for a, p, b in res.corners:
         pos, d1, d2 = corner_bezier(a, p, b, np.array([0.0, 1.0]))
         assert planar_curvature(d1, d2) == pytest.approx([0.0, 0.0], abs=1e-9)
-        np.testing.assert_allclose(np.cross(d1[0, :2], p[:2] - a[:2]), 0.0, atol=1e-9)
-        np.testing.assert_allclose(np.cross(d1[1, :2], b[:2] - p[:2]), 0.0, atol=1e-9)
+        np.testing.assert_allclose(_cross2(d1[0, :2], p[:2] - a[:2]), 0.0, atol=1e-9)
+        np.testing.assert_allclose(_cross2(d1[1, :2], b[:2] - p[:2]), 0.0, atol=1e-9)
         # the joins are samples of the path
         assert np.min(np.linalg.norm(res.poses[:, :2] - a[:2], axis=1)) < 1e-9
         assert np.min(np.linalg.norm(res.poses[:, :2] - b[:2], axis=1)) < 1e-9
