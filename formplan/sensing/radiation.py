@@ -14,7 +14,9 @@ with ``eta`` the detector efficiency [m², effective area times intrinsic effici
 attenuation [1/m] (0.0100 for the 662 keV line of Cs-137), ``B`` the background [counts/s] and
 ``r_d`` the detector's own radius: a detector never sits closer to a source than its own size.
 Counts in a step of ``dt`` are Poisson with mean ``lambda dt``, drawn from a seeded
-:class:`numpy.random.Generator`. Obstacles do not shield (the paper's field has no shielding either).
+:class:`numpy.random.Generator`. By default obstacles do not shield (the paper's field has no
+shielding either); with a :class:`~formplan.sensing.Shielding` each source's term is multiplied by
+its ray's transmission ``exp(-sum_k mu_k L_k)`` (:mod:`formplan.sensing.shielding`).
 
 Dose-rate calibration (MR-10-J)
 -------------------------------
@@ -49,6 +51,7 @@ from formplan.errors import FormplanError, ScenarioError
 if TYPE_CHECKING:  # annotations only: formplan.scenario pulls in pydantic, FCL and OMPL, a measured
     # import-time cost that importing formplan.sensing does not otherwise pay
     from formplan.scenario import RadiationSpec
+    from formplan.sensing.shielding import Shielding
 
 _FOUR_PI = 4.0 * math.pi
 
@@ -112,6 +115,9 @@ class RadiationField:
         ``B`` [counts/s] added to every detector.
     detector_radius:
         ``r_d`` [m]; the smallest distance the model uses.
+    shielding:
+        Obstacles' attenuation along each source-to-detector ray (:class:`~formplan.sensing.Shielding`);
+        None (the default): obstacles do not shield.
     """
 
     sources: tuple[PointSource, ...] = ()
@@ -119,6 +125,7 @@ class RadiationField:
     attenuation: float = 0.0100
     background: float = 0.5
     detector_radius: float = 0.1
+    shielding: Shielding | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sources", tuple(self.sources))
@@ -157,7 +164,10 @@ class RadiationField:
         p = np.asarray(points, float)
         out = np.full(p.shape[:-1], self.background)
         for s in self.sources:
-            out = out + s.strength * self.geometry(np.linalg.norm(p - s.position, axis=-1))
+            g = self.geometry(np.linalg.norm(p - s.position, axis=-1))
+            if self.shielding is not None:
+                g = g * self.shielding.transmission(s.position, p)
+            out = out + s.strength * g
         return out
 
 
