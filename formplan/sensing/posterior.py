@@ -29,7 +29,13 @@ uniform draw of the seeded :class:`numpy.random.Generator`) and regularised: eac
 ``theta`` is jittered by a Gaussian of ``jitter h sigma``, ``sigma`` the posterior's standard deviation
 of that coordinate and ``h = (4 / ((d + 2) N))^(1 / (d + 4))``, ``d = 4``, the Gaussian kernel's
 optimal bandwidth (Silverman; Musso, Oudjane & Le Gland, "Improving regularised particle filters",
-2001), then clipped into the prior's support. This is the filter of Ristic et al. (2017, *Sensors*
+2001), then clipped into the prior's support. A reading so informative that a single Bayes step would
+leave fewer than ``resample_threshold N`` effective particles (early on, a prior of 100 m x 100 m
+against a robot next to the source) is applied in stages, progressive correction: the likelihood
+raised to the largest power ``e`` that keeps the ESS at the threshold (bisection), resample and jitter,
+then the rest of the power, at most ``max_stages`` times. The stages' powers sum to 1, so the target is
+Bayes' rule; what changes is that the jitter gets to move particles towards the peak before the weights
+collapse onto one particle. This is the filter of Ristic et al. (2017, *Sensors*
 17:918) for one source, without their Rényi-divergence search.
 
 The 95 % credible region
@@ -50,6 +56,16 @@ from scipy.special import gammainc
 from formplan.sensing.radiation import MAX_STRENGTH, RadiationError, RadiationField
 
 _DIM = 4   # x, y, log S, B
+
+
+def _normalised(lw: np.ndarray) -> np.ndarray:
+    lw = lw - lw.max()
+    return lw - math.log(np.exp(lw).sum())
+
+
+def _ess(lw: np.ndarray) -> float:
+    w = np.exp(lw - lw.max())
+    return float(w.sum() ** 2 / np.dot(w, w))
 
 
 def _interval(name: str, v, lo_min: float, allow_zero: bool) -> tuple[float, float]:
@@ -86,6 +102,8 @@ class PosteriorSettings:
         Multiplier of the regularisation kernel's bandwidth [-], ``>= 0`` (0: plain resampling).
     seed:
         Seed of the filter's :class:`numpy.random.Generator` (prior draw, resampling, jitter).
+    max_stages:
+        Most tempering stages per update, at least 1 (1: plain Bayes' rule, no tempering).
     """
 
     bounds: np.ndarray
@@ -95,6 +113,7 @@ class PosteriorSettings:
     resample_threshold: float = 0.5
     jitter: float = 1.0
     seed: int | None = 0
+    max_stages: int = 8
 
     def __post_init__(self) -> None:
         b = np.asarray(self.bounds, float)
@@ -114,6 +133,9 @@ class PosteriorSettings:
         r = float(self.resample_threshold)
         if not 0 < r <= 1:
             raise RadiationError(f"resample_threshold: must be in (0, 1], got {r}")
+        if isinstance(self.max_stages, bool) or int(self.max_stages) != self.max_stages or self.max_stages < 1:
+            raise RadiationError(f"max_stages: expected an integer >= 1, got {self.max_stages!r}")
+        object.__setattr__(self, "max_stages", int(self.max_stages))
         j = float(self.jitter)
         if not (math.isfinite(j) and j >= 0):
             raise RadiationError(f"jitter: must be >= 0 and finite, got {j}")
@@ -253,23 +275,47 @@ class SourcePosterior:
             return False
         p, c = p[ok], c[ok]
         cens = np.zeros(len(c), bool) if saturated is None else np.asarray(saturated, bool)[ok]
+        self.n_readings += len(c)
+        thr = self.settings.resample_threshold * self.settings.n_particles
+        remaining, resampled = 1.0, False
+        for stage in range(self.settings.max_stages):
+            ll = self._log_likelihood(p, c, cens, dt)
+            step = remaining
+            if stage < self.settings.max_stages - 1 and _ess(self.log_weights + step * ll) < thr:
+                step = self._tempered_step(ll, remaining, thr)
+            self.log_weights = _normalised(self.log_weights + step * ll)
+            tempered = step < remaining
+            remaining -= step
+            if tempered or self.effective_sample_size() < thr:
+                self.resample()
+                resampled = True
+            if remaining <= 0.0:
+                break
+        return resampled
+
+    def _log_likelihood(self, p: np.ndarray, c: np.ndarray, cens: np.ndarray, dt: float) -> np.ndarray:
+        """``(N,)`` log-likelihood of readings ``c`` ``(m,)`` at ``p`` ``(m, 2)`` (censored where ``cens``)."""
         lam = np.maximum(self.expected_counts(p, dt), 1e-300)            # (m, N)
         ll = np.zeros(lam.shape[1])
         exact = ~cens
-        if exact.any():
-            ce = c[exact, None]
-            ll += np.sum(ce * np.log(lam[exact]) - lam[exact], axis=0)
+        if exact.all():
+            ll += np.sum(c[:, None] * np.log(lam) - lam, axis=0)
+        elif exact.any():
+            ll += np.sum(c[exact, None] * np.log(lam[exact]) - lam[exact], axis=0)
         if cens.any():
             ll += np.sum(np.log(np.maximum(gammainc(np.maximum(c[cens, None], 1e-300), lam[cens]), 1e-300)), axis=0)
-        lw = self.log_weights + ll
-        lw -= lw.max()
-        lw -= math.log(np.exp(lw).sum())
-        self.log_weights = lw
-        self.n_readings += len(c)
-        if self.effective_sample_size() < self.settings.resample_threshold * self.settings.n_particles:
-            self.resample()
-            return True
-        return False
+        return ll
+
+    def _tempered_step(self, ll: np.ndarray, remaining: float, thr: float) -> float:
+        """Largest exponent ``e <= remaining`` (bisection, 30 halvings) keeping the ESS of ``w L^e`` >= ``thr``."""
+        lo, hi = 0.0, remaining
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if _ess(self.log_weights + mid * ll) >= thr:
+                lo = mid
+            else:
+                hi = mid
+        return max(lo, 1e-6 * remaining)
 
     # ------------------------------------------------------------------ resampling
     def resample(self) -> None:

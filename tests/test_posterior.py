@@ -1,0 +1,203 @@
+"""The particle-filter posterior of one source: convergence with and without a wall, lost and saturated
+readings, systematic resampling, the credible region and bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from formplan.geometry import Obstacle, World
+from formplan.sensing import (PointSource, PosteriorSettings, RadiationError, RadiationField, Shielding,
+                              SourcePosterior)
+
+SHAPE = np.array([[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]], float)   # Zhao's 7 robots
+BOUNDS = np.array([[0, 40], [0, 40]], float)
+SOURCE = PointSource((22.0, 26.0), 1.0e9)
+
+
+def loop_run(wall: bool, seed: int, n_particles: int = 2000, steps: int = 60):
+    """The formation drives once round a 13 m circle about (20, 20), starting below the wall (in its shadow)."""
+    obstacles = [Obstacle.box((22, 21), (12, 0.5), name="wall")] if wall else []
+    sh = Shielding(World(BOUNDS, obstacles), "concrete") if wall else None
+    truth = RadiationField((SOURCE,), background=0.5, shielding=sh)
+    pf = SourcePosterior(RadiationField((), shielding=sh),
+                         PosteriorSettings(BOUNDS, (1e7, 1e11), (0.0, 5.0), n_particles=n_particles, seed=seed))
+    rng = np.random.default_rng(seed + 100)
+    a = np.linspace(-math.pi / 2, 1.5 * math.pi, steps)
+    for x, y in zip(20 + 13 * np.cos(a), 20 + 13 * np.sin(a)):
+        p = SHAPE + (x, y)
+        pf.update(p, rng.poisson(truth.rate(p) * 1.0), 1.0)
+    return pf
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_converges_on_a_seeded_field(wall):
+    pf = loop_run(wall, seed=3)
+    region = pf.credible_region(0.95)
+    assert np.linalg.norm(region.center - SOURCE.position) < 1.0
+    assert region.contains(SOURCE.position)
+    assert region.in_ellipse(SOURCE.position)
+    assert pf.mean_strength == pytest.approx(SOURCE.strength, rel=0.2)
+    assert 0.0 <= pf.mean_background <= 2.0
+    assert pf.n_readings == 60 * 7
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("wall", [False, True])
+def test_converges_for_every_seed(wall):
+    for seed in range(5):
+        region = loop_run(wall, seed).credible_region()
+        assert np.linalg.norm(region.center - SOURCE.position) < 1.0, seed
+        assert region.contains(SOURCE.position), seed
+
+
+def test_ignoring_the_wall_biases_the_strength_low():
+    """The same shielded data read with an unshielded model: the source seems weaker (why the model matters)."""
+    sh = Shielding(World(BOUNDS, [Obstacle.box((22, 21), (12, 0.5), name="wall")]), "concrete")
+    truth = RadiationField((SOURCE,), background=0.5, shielding=sh)
+    rng = np.random.default_rng(7)
+    fit = {}
+    for name, model in (("shielded", RadiationField((), shielding=sh)), ("air", RadiationField(()))):
+        pf = SourcePosterior(model, PosteriorSettings(BOUNDS, (1e7, 1e11), n_particles=2000, seed=1))
+        r = np.random.default_rng(7)
+        for x in np.linspace(8, 36, 30):                      # a pass below the wall, then one above it
+            for y in (12.0, 32.0):
+                p = SHAPE + (x, y)
+                pf.update(p, r.poisson(truth.rate(p)), 1.0)
+        fit[name] = pf.mean_strength
+    del rng
+    assert fit["shielded"] == pytest.approx(SOURCE.strength, rel=0.25)
+    assert fit["air"] < 0.8 * fit["shielded"]
+
+
+def filter_(seed=0, n=500):
+    return SourcePosterior(RadiationField(()), PosteriorSettings(BOUNDS, n_particles=n, seed=seed))
+
+
+def test_lost_readings_do_not_move_the_posterior():
+    pf = filter_()
+    before = pf.particles.copy(), pf.log_weights.copy(), pf.rng.bit_generator.state
+    p = SHAPE + 10.0
+    assert pf.update(p, np.full(7, np.nan), 1.0) is False
+    assert pf.update(p, np.arange(7), 1.0, valid=np.zeros(7, bool)) is False
+    np.testing.assert_array_equal(pf.particles, before[0])
+    np.testing.assert_array_equal(pf.log_weights, before[1])
+    assert pf.rng.bit_generator.state == before[2] and pf.n_readings == 0
+    # a partly lost step is the step without those readings, not with zeros
+    counts = np.array([3, np.nan, 5, 0, 2, np.nan, 1])
+    keep = ~np.isnan(counts) & (np.arange(7) != 4)
+    a, b, z = filter_(), filter_(), filter_()
+    a.update(p, counts, 1.0, valid=np.arange(7) != 4)
+    b.update(p[keep], counts[keep], 1.0)
+    z.update(p, np.nan_to_num(counts), 1.0)
+    np.testing.assert_array_equal(a.log_weights, b.log_weights)
+    np.testing.assert_array_equal(a.particles, b.particles)
+    assert not np.array_equal(a.log_weights, z.log_weights)
+
+
+def test_likelihoods_are_poisson_and_censored_poisson():
+    pf = filter_(n=50)
+    p = np.array([[5.0, 5.0], [30.0, 10.0]])
+    c = np.array([4.0, 40.0])
+    lam = pf.expected_counts(p, 2.0)                          # (2, 50)
+    exact = pf._log_likelihood(p, c, np.array([False, False]), 2.0)
+    ref = stats.poisson.logpmf(c[:, None], lam).sum(axis=0) + np.sum([math.lgamma(x + 1) for x in c])
+    np.testing.assert_allclose(exact, ref, rtol=1e-9, atol=1e-9)
+    censored = pf._log_likelihood(p, c, np.array([False, True]), 2.0)
+    ref = (stats.poisson.logpmf(c[0], lam[0]) + math.lgamma(c[0] + 1)
+           + np.log(stats.poisson.sf(c[1] - 1, lam[1])))       # P(N >= n) = sf(n - 1)
+    np.testing.assert_allclose(censored, ref, rtol=1e-9, atol=1e-9)
+
+
+def test_saturated_reading_is_a_lower_bound_not_exact():
+    """A reading censored at n says 'at least n': particles predicting far more than n are not penalised."""
+    pf = filter_(n=2000)
+    p = np.array([[20.0, 20.0]])
+    lam = pf.expected_counts(p, 1.0)[0]
+    ll = pf._log_likelihood(p, np.array([50.0]), np.array([True]), 1.0)
+    hi, lo = lam > 500, lam < 5
+    assert hi.any() and lo.any()
+    np.testing.assert_allclose(ll[hi], 0.0, atol=1e-12)           # P(N >= 50) = 1: all equally likely
+    assert np.all(ll[lo] < -50)
+    # read as exact, the same count would penalise them
+    assert np.all(pf._log_likelihood(p, np.array([50.0]), np.array([False]), 1.0)[hi] < ll[hi] - 100)
+
+
+def test_systematic_resampling_is_seeded_and_stratified():
+    a, b = filter_(seed=5, n=1000), filter_(seed=5, n=1000)
+    lw = np.log(np.random.default_rng(0).random(1000) ** 4)
+    for f in (a, b):
+        f.log_weights = lw - np.log(np.exp(lw).sum())
+    w = a.weights
+    src = a.particles.copy()
+    a.settings.__dict__["jitter"] = 0.0                       # frozen dataclass: a test-only override
+    a.resample()
+    # without jitter each particle i is copied floor(N w_i) or ceil(N w_i) times
+    copies = np.array([np.sum(np.all(a.particles == s, axis=1)) for s in src])
+    assert np.all((copies >= np.floor(1000 * w) - 1e-9) & (copies <= np.ceil(1000 * w) + 1e-9))
+    np.testing.assert_array_equal(a.log_weights, -math.log(1000))
+    b.resample()
+    c = filter_(seed=5, n=1000)
+    c.log_weights = b.log_weights * 0 + (lw - np.log(np.exp(lw).sum()))
+    c.resample()
+    np.testing.assert_array_equal(b.particles, c.particles)      # same seed, same draws
+    assert np.all(b.particles >= b._lo) and np.all(b.particles <= b._hi)   # jitter stays in the prior's support
+
+
+def test_credible_region_of_known_particles():
+    pf = filter_(n=1000)
+    rng = np.random.default_rng(2)
+    xy = rng.normal([10.0, 20.0], [2.0, 0.5], (1000, 2))
+    pf.particles[:, :2] = xy
+    pf.log_weights = np.full(1000, -math.log(1000))
+    r = pf.credible_region(0.95)
+    m = xy.mean(axis=0)
+    np.testing.assert_allclose(r.center, m, rtol=1e-12)
+    d = np.sort(np.linalg.norm(xy - m, axis=1))
+    assert r.radius == pytest.approx(d[949], rel=1e-12)        # the 950th closest holds 95 % of the weight
+    np.testing.assert_allclose(r.covariance, np.cov(xy.T, bias=True), rtol=1e-9)
+    ev = np.linalg.eigvalsh(r.covariance)[::-1]
+    np.testing.assert_allclose(r.axes, np.sqrt(ev * -2 * math.log(0.05)), rtol=1e-12)
+    assert abs(math.cos(r.angle)) > 0.99                       # the long axis along x
+    assert r.contains(m) and not r.contains(m + [r.radius + 1e-6, 0.0])
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"strength_bounds": (0.0, 1e9)}, "strength_bounds"),
+    ({"strength_bounds": (-5.0, 1e9)}, "strength_bounds"),
+    ({"strength_bounds": (1e9, 1e6)}, "strength_bounds"),
+    ({"strength_bounds": (1e6, 1e31)}, "strength_bounds"),
+    ({"background_bounds": (-1.0, 1.0)}, "background_bounds"),
+    ({"bounds": [[0, np.nan], [0, 1]]}, "bounds"),
+    ({"n_particles": 5}, "n_particles"),
+    ({"resample_threshold": 0.0}, "resample_threshold"),
+    ({"jitter": -1.0}, "jitter"),
+    ({"max_stages": 0}, "max_stages"),
+])
+def test_bad_settings_name_the_argument(kwargs, name):
+    args = {"bounds": BOUNDS, **kwargs}
+    with pytest.raises(ValueError, match=f"^{name}"):
+        PosteriorSettings(**args)
+
+
+def test_bad_readings_name_the_argument():
+    pf = filter_()
+    p = SHAPE + 10.0
+    bad = p.copy()
+    bad[2, 0] = np.nan
+    for call, name in [(lambda: pf.update(bad, np.ones(7), 1.0), "positions"),
+                       (lambda: pf.update(p, -np.ones(7), 1.0), "counts"),
+                       (lambda: pf.update(p, np.full(7, 1.5), 1.0), "counts"),
+                       (lambda: pf.update(p, np.ones(6), 1.0), "counts"),
+                       (lambda: pf.update(p, np.ones(7), 0.0), "dt"),
+                       (lambda: pf.update(p, np.ones(7), 1.0, valid=np.ones(3, bool)), "valid"),
+                       (lambda: pf.credible_region(1.0), "level"),
+                       (lambda: Shielding(World(BOUNDS, []), mu=-0.1), "mu")]:
+        with pytest.raises(ValueError, match=f"^{name}"):
+            call()
+    assert isinstance(RadiationError("x"), ValueError)
+    # a lost reading's position is not read, so it may be NaN
+    pf.update(bad, np.array([1, 1, np.nan, 1, 1, 1, 1]), 1.0)
