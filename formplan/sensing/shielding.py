@@ -26,8 +26,8 @@ Discs use the closed form: the segment's parameter interval within ``r`` of the 
 
 For the case that matters, ``n`` detectors against ``N`` candidate sources,
 :meth:`Shielding.optical_depth_pairs` first culls the pairs that cannot cross an obstacle: seen from
-a detector a convex obstacle lies inside a cone (axis towards its centroid or centre, half-angle
-the widest vertex or the tangent), and a ray outside the cone, or shorter than the obstacle's
+a detector a convex obstacle lies inside a cone (between its extreme vertices; for a disc, the
+tangents), and a ray outside the cone, or shorter than the obstacle's
 lower-bound distance, has chord 0. The exact chords are then computed for the remaining
 (detector, source, obstacle) triples only, gathered into flat arrays: the same arithmetic, on a
 fraction of the pairs, still with no Python loop.
@@ -297,17 +297,28 @@ class Shielding:
             axis_ = self._cent[None] - p[:, None, :]                          # (n, P, 2)
             axis_ /= np.maximum(np.linalg.norm(axis_, axis=2, keepdims=True), 1e-300)
             rel = self._verts[None] - p[:, None, None, :]                     # (n, P, M, 2)
-            cosv = np.einsum("ipmk,ipk->ipm", rel, axis_) / np.maximum(np.linalg.norm(rel, axis=3), 1e-300)
-            cos_a = np.where(lb > 0, cosv.min(axis=2), -2.0) - 1e-9           # inside or on it: every ray
-            hit = (np.matmul(u, axis_.transpose(0, 2, 1)) >= cos_a[:, None, :]) & (length[..., None] >= lb[:, None, :])
-            ii, jj, kk = np.nonzero(hit)
-            if len(ii):
+            # each vertex's angle from the axis; from outside a convex obstacle they span less than pi
+            ang = np.arctan2(axis_[:, :, None, 0] * rel[..., 1] - axis_[:, :, None, 1] * rel[..., 0],
+                             np.einsum("ipmk,ipk->ipm", rel, axis_))
+            lo, hi = ang.min(axis=2) - 1e-9, ang.max(axis=2) + 1e-9           # (n, P)
+            ca, sa = axis_[..., 0], axis_[..., 1]
+            e1 = np.stack([ca * np.cos(lo) - sa * np.sin(lo), sa * np.cos(lo) + ca * np.sin(lo)], axis=-1)
+            e2 = np.stack([ca * np.cos(hi) - sa * np.sin(hi), sa * np.cos(hi) + ca * np.sin(hi)], axis=-1)
+            # u inside the cone: cross(e1, u) >= 0 and cross(u, e2) >= 0, one product for both
+            side = np.concatenate([np.stack([-e1[..., 1], e1[..., 0]], axis=1),
+                                   np.stack([e2[..., 1], -e2[..., 0]], axis=1)], axis=2)   # (n, 2, 2P)
+            cr = np.matmul(u, side)                                           # (n, N, 2P)
+            inside = (lb <= 0)[:, None, :]                                    # a detector in or on it: every ray
+            hit = (((cr[..., :npoly] >= 0) & (cr[..., npoly:] >= 0)) | inside) & (length[..., None] >= lb[:, None, :])
+            h = np.flatnonzero(hit)             # ((i N + j) P + k): much faster than a 3-D nonzero
+            if len(h):
+                flat, kk = np.divmod(h, npoly)                                # flat = i N + j
+                ii, jj = np.divmod(flat, nq)
                 # edges first, so that the gathers take whole rows and the reductions run over rows
                 hq = (self._n.T @ q.T - self._c[:, None]).reshape(npoly, self._m, nq)   # (P, M, N)
                 hq = hq.transpose(1, 2, 0).reshape(self._m, nq * npoly)                 # (M, N*P)
                 hpt = hp.transpose(2, 0, 1).reshape(self._m, n * npoly)                 # (M, n*P)
                 f = self._fraction_poly(np.take(hq, jj * npoly + kk, axis=1), np.take(hpt, ii * npoly + kk, axis=1))
-                flat = ii * nq + jj
                 tau += np.bincount(flat, weights=f * self._mu_poly[kk] * length.reshape(-1)[flat], minlength=n * nq)
         if len(self._circ_ids):
             cvec = self._circ[None, :, :2] - p[:, None, :]                    # (n, C, 2)
@@ -318,10 +329,11 @@ class Shielding:
             cos_a = np.where(dist > r, np.sqrt(np.clip(1.0 - sin_a * sin_a, 0.0, None)), -2.0) - 1e-9
             lb = dist - r
             hit = (np.matmul(u, axis_.transpose(0, 2, 1)) >= cos_a[:, None, :]) & (length[..., None] >= lb[:, None, :])
-            ii, jj, kk = np.nonzero(hit)
-            if len(ii):
-                f = self._fraction_disc(self._circ[kk, :2] - q[jj], d[ii, jj], r[kk])
-                flat = ii * nq + jj
+            h = np.flatnonzero(hit)
+            if len(h):
+                flat, kk = np.divmod(h, len(r))
+                jj = flat % nq
+                f = self._fraction_disc(self._circ[kk, :2] - q[jj], d.reshape(-1, 2)[flat], r[kk])
                 tau += np.bincount(flat, weights=f * self._mu_circ[kk] * length.reshape(-1)[flat], minlength=n * nq)
         return tau.reshape(n, nq)
 
