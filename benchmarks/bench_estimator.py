@@ -68,14 +68,14 @@ def main() -> None:
             pf = make(shielding)
             pf.settings.__dict__.update(resample_threshold=1.0, max_stages=1)   # one likelihood, one resampling
 
-            def step(pf=pf):
+            def step(pf=pf, cloud=cloud):
                 pf.particles = cloud.copy()
                 pf.log_weights = np.full(len(cloud), -np.log(len(cloud)))
                 pf.update(p, counts, 1.0)
             rows.append(median_ms(step, args.repeats))
         q = cloud[:, :2]
-        pairs = median_ms(lambda: sh.optical_depth_pairs(p, q), args.repeats)
-        full = median_ms(lambda: sh.optical_depth(q[None], p[:, None]), max(3, args.repeats // 5))
+        pairs = median_ms(lambda q=q: sh.optical_depth_pairs(p, q), args.repeats)
+        full = median_ms(lambda q=q: sh.optical_depth(q[None], p[:, None]), max(3, args.repeats // 5))
         print(f"{label:<16} {rows[0]:>12.2f} {rows[1]:>13.2f} {pairs:>12.2f} {full:>15.2f} {TARGET_MS:>7.1f}")
     est = warm.credible_region()
     print(f"posterior after 60 steps: mean {np.round(est.center, 2).tolist()} (true {source.position.tolist()}), "
