@@ -42,3 +42,7 @@ class SimulationError(FormplanError, ValueError):
 
 class FaultError(FormplanError, ValueError):
     """Fault settings that cannot be used."""
+
+
+class RadiationError(FormplanError, ValueError):
+    """Radiation settings or detector readings that cannot be used (negative, non-finite, out of range)."""

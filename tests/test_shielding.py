@@ -155,3 +155,39 @@ def test_culled_pairs_equal_the_full_broadcast_on_paper_plant(seed):
     src = rng.uniform(-1, 101, (300, 2))
     np.testing.assert_allclose(sh.optical_depth_pairs(det, src), sh.optical_depth(src[None], det[:, None]),
                                rtol=1e-9, atol=1e-9)
+
+
+def paper_plant_doc(shielding=None) -> dict:
+    import yaml
+    from importlib.resources import files
+    doc = yaml.safe_load((files("formplan.scenario") / "builtin" / "paper-plant.yaml").read_text())
+    if shielding is not None:
+        doc["radiation"]["shielding"] = shielding
+    return doc
+
+
+def test_scenario_shielding_keys():
+    from formplan.errors import ScenarioError
+    from formplan.scenario import scenario_from_dict
+    from formplan.sensing import field_from_spec
+    plain = scenario_from_dict(paper_plant_doc())
+    assert plain.radiation.shielding is None
+    fld, _ = field_from_spec(plain.radiation, plain.world, plain.obstacle_names)
+    assert fld.shielding is None                                     # the default: unchanged runs
+    sc = scenario_from_dict(paper_plant_doc({"default": 20.0, "obstacles": {"leaking-tank": "steel"}}))
+    fld, _ = field_from_spec(sc.radiation, sc.world, sc.obstacle_names)
+    mu = dict(zip(sc.obstacle_names, fld.shielding.mu))
+    assert mu["leaking-tank"] == MU_STEEL and mu["wall-west"] == 20.0
+    # the leaking tank (0.5 m steel drum, source at its centre) seen from 5 m away: 0.5 m of steel
+    p = np.array([[90.0, 95.0]])
+    np.testing.assert_allclose(fld.rate(p) - fld.background,
+                               (field_from_spec(plain.radiation, plain.world)[0].rate(p) - fld.background)
+                               * math.exp(-0.5 * MU_STEEL), rtol=1e-5)   # rounding of the background (0.5)
+    with pytest.raises(ScenarioError) as exc:
+        bad = scenario_from_dict(paper_plant_doc({"obstacles": {"no-such-tank": "steel"}}))
+        field_from_spec(bad.radiation, bad.world, bad.obstacle_names)
+    assert exc.value.path == "radiation.shielding.obstacles" and "no-such-tank" in str(exc.value)
+    for value in (-1.0, "lead", True, float("nan")):
+        with pytest.raises(ScenarioError) as exc:
+            scenario_from_dict(paper_plant_doc({"default": value}))
+        assert "radiation.shielding.default" in exc.value.path

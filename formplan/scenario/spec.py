@@ -536,13 +536,29 @@ class SourceSpec(_Section):
     strength: Annotated[float, Field(gt=0, le=MAX_STRENGTH, allow_inf_nan=False), _NoBool]
 
 
+#: A linear attenuation coefficient [1/m] at 662 keV, or a material whose documented value
+#: (:data:`formplan.sensing.MATERIALS`) it stands for.
+Attenuation = Literal["concrete", "steel", "air", "none"] | Annotated[float, Field(ge=0, le=MAX_GAIN,
+                                                                                   allow_inf_nan=False), _NoBool]
+
+
+class ShieldingSpec(_Section):
+    """Obstacles' attenuation of the source's photons (scenario key ``radiation.shielding``): ``default`` the
+    coefficient μ [1/m] or material (``concrete`` 17.7 /m, ``steel`` 57.5 /m, ``air``/``none`` 0) of every
+    obstacle not named in ``obstacles`` (map-file obstacles among them); ``obstacles`` a mapping from an
+    obstacle's name to its own coefficient or material."""
+
+    default: Attenuation = "concrete"
+    obstacles: dict[str, Attenuation] = Field(default_factory=dict, max_length=MAX_OBSTACLES)
+
+
 class RadiationSpec(_Section):
     """Radiation field and detectors: ``sources``; detector ``efficiency`` η [m²] (effective area times
     intrinsic efficiency); air ``attenuation`` μ [1/m] (0.0100 for 662 keV); ``background`` B [counts/s];
     ``detector_radius`` [m] (closest distance used in the count model); ``dose_per_count`` [µSv/h per cps];
     ``max_dose_rate`` [µSv/h] the detector's range (readings above are flagged saturated);
-    ``max_source_depth`` [m] how deep inside an obstacle a source may sit (a leaking tank; the count model
-    has no shielding)."""
+    ``max_source_depth`` [m] how deep inside an obstacle a source may sit (a leaking tank);
+    ``shielding`` the obstacles' attenuation (:class:`ShieldingSpec`; absent: obstacles do not shield)."""
 
     sources: list[SourceSpec] = Field(default_factory=list, max_length=1000)
     efficiency: Positive = 1.0e-4
@@ -552,6 +568,7 @@ class RadiationSpec(_Section):
     dose_per_count: Positive = 0.01
     max_dose_rate: Annotated[float, Field(gt=0, le=1e30, allow_inf_nan=False), _NoBool] = 1.0e5
     max_source_depth: NonNegativeLength = 1.5
+    shielding: ShieldingSpec | None = None
 
 
 class RobotLossSpec(_Settings):

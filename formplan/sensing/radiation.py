@@ -46,18 +46,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formplan.errors import FormplanError, ScenarioError
+from formplan.errors import RadiationError, ScenarioError
+from formplan.sensing.shielding import Shielding
 
 if TYPE_CHECKING:  # annotations only: formplan.scenario pulls in pydantic, FCL and OMPL, a measured
     # import-time cost that importing formplan.sensing does not otherwise pay
     from formplan.scenario import RadiationSpec
-    from formplan.sensing.shielding import Shielding
 
 _FOUR_PI = 4.0 * math.pi
-
-
-class RadiationError(FormplanError, ValueError):
-    """Radiation settings or detector readings that cannot be used (negative, non-finite, out of range)."""
 
 
 #: Largest source strength [Bq] (a scenario's ``radiation.sources[k].strength`` too): far above any
@@ -340,6 +336,8 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
 def field_from_spec(spec: RadiationSpec, world, names: list[str] | None = None) -> tuple[RadiationField, DetectorSpec]:
     """The field and detector calibration of a scenario's ``radiation`` section, its sources checked.
 
+    Obstacles shield only when the section has ``shielding`` (:class:`~formplan.sensing.Shielding`).
+
     Parameters
     ----------
     spec:
@@ -349,7 +347,13 @@ def field_from_spec(spec: RadiationSpec, world, names: list[str] | None = None) 
     names:
         The obstacles' names, for the error message.
     """
+    shielding = None
+    if spec.shielding is not None:
+        try:
+            shielding = Shielding(world, dict(spec.shielding.obstacles), spec.shielding.default)
+        except RadiationError as exc:
+            raise ScenarioError(str(exc), "radiation.shielding.obstacles") from None
     fld = RadiationField(tuple(PointSource(s.position, s.strength) for s in spec.sources), spec.efficiency,
-                         spec.attenuation, spec.background, spec.detector_radius)
+                         spec.attenuation, spec.background, spec.detector_radius, shielding)
     check_sources(fld, world, names, max_depth=spec.max_source_depth)
     return fld, DetectorSpec(spec.dose_per_count, spec.max_dose_rate)

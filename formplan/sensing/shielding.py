@@ -58,7 +58,7 @@ import math
 
 import numpy as np
 
-from formplan.sensing.radiation import RadiationError
+from formplan.errors import RadiationError
 
 #: Linear attenuation coefficient [1/m] of ordinary concrete (2.30 g/cm³) at 662 keV (module docstring).
 MU_CONCRETE = 17.7
