@@ -54,6 +54,7 @@ def test_converges_for_every_seed(wall):
         assert region.contains(SOURCE.position), seed
 
 
+@pytest.mark.slow
 def test_ignoring_the_wall_biases_the_strength_low():
     """The same shielded data read with an unshielded model: the source seems weaker (why the model matters)."""
     sh = Shielding(World(BOUNDS, [Obstacle.box((22, 21), (12, 0.5), name="wall")]), "concrete")
@@ -201,3 +202,30 @@ def test_bad_readings_name_the_argument():
     assert isinstance(RadiationError("x"), ValueError)
     # a lost reading's position is not read, so it may be NaN
     pf.update(bad, np.array([1, 1, np.nan, 1, 1, 1, 1]), 1.0)
+
+
+def test_saturated_detectors_read_as_censored_find_the_source():
+    """Near a strong source the detectors saturate. Read as censored, the source is found; read as exact
+    counts at the top of the range, the posterior is confidently wrong: the source is outside its 95 % region."""
+    from formplan.sensing import DetectorSpec, Detectors
+    src = PointSource((20.0, 20.0), 1.0e10)
+    spec = DetectorSpec(dose_per_count=0.01, max_dose_rate=50.0)             # top of range: 5000 cps
+    det = Detectors(RadiationField((src,), background=0.5), spec, seed=4)
+    n_sat = spec.max_dose_rate * 1.0 / spec.dose_per_count
+    fits, n_flagged = {}, 0
+    for mode in ("censored", "exact"):
+        pf = SourcePosterior(RadiationField(()), PosteriorSettings(BOUNDS, (1e8, 1e12), n_particles=2000, seed=0))
+        det.rng = np.random.default_rng(4)
+        a = np.linspace(0, 2 * math.pi, 40)
+        for x, y in zip(20 + 6 * np.cos(a), 20 + 6 * np.sin(a)):
+            p = SHAPE + (x, y)
+            r = det.read(p, 1.0)
+            counts = np.where(r.saturated, n_sat, r.counts)
+            n_flagged += int(r.saturated.sum())
+            pf.update(p, counts, 1.0, saturated=r.saturated if mode == "censored" else None)
+        fits[mode] = pf
+    assert n_flagged > 40                                                    # a good share of the readings
+    assert fits["censored"].mean_strength == pytest.approx(src.strength, rel=0.05)
+    assert np.linalg.norm(fits["censored"].mean_position - src.position) < 0.1
+    assert fits["censored"].credible_region().contains(src.position)
+    assert not fits["exact"].credible_region().contains(src.position)

@@ -113,7 +113,7 @@ class PosteriorSettings:
     resample_threshold: float = 0.5
     jitter: float = 1.0
     seed: int | None = 0
-    max_stages: int = 8
+    max_stages: int = 30
 
     def __post_init__(self) -> None:
         b = np.asarray(self.bounds, float)
@@ -231,7 +231,8 @@ class SourcePosterior:
             ``(n, 2)`` detector positions [m], finite.
         counts:
             ``(n,)`` counts in the step; NaN marks a lost reading. For a saturated reading, the count
-            at the top of the detector's range.
+            at the top of the detector's range, ``max_dose_rate * dt / dose_per_count`` for a
+            :class:`~formplan.sensing.DetectorSpec`.
         dt:
             Counting time [s], positive.
         valid:

@@ -34,8 +34,8 @@ Sources inside obstacles
 ------------------------
 A source may sit inside an obstacle (DESIGN.md puts the leak inside a small tank at the goal so no
 detector sits on it) but at most ``max_depth`` = 1.5 m inside its surface; deeper (say at the centre
-of a 10 m containment building) is rejected by :func:`check_sources`, because the model has no
-shielding and would see the source through metres of concrete as through air.
+of a 10 m containment building) is rejected by :func:`check_sources`: without shielding the model
+would see the source through metres of concrete as through air.
 """
 
 from __future__ import annotations
@@ -295,10 +295,10 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
 
     The rule (the scenario key ``radiation.max_source_depth``, see ``docs/scenarios.md``): a source may
     sit *inside* an obstacle -- DESIGN.md puts the leak inside a small tank at the goal, so no detector
-    sits on it -- but only within ``max_depth`` [m] of that obstacle's surface. The model has no
-    shielding, so a source buried deep in a building (say at the centre of the 10 m reactor
+    sits on it -- but only within ``max_depth`` [m] of that obstacle's surface. Without shielding
+    (the default), a source buried deep in a building (say at the centre of the 10 m reactor
     containment) would be seen through metres of concrete as through air: that scenario is an error,
-    not a measurement.
+    not a measurement. The rule holds with shielding too.
 
     Parameters
     ----------
@@ -328,8 +328,8 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
             if depth > max_depth:
                 name = (names or [])[int(near.obstacle[k])] if names else f"obstacles[{int(near.obstacle[k])}]"
                 raise ScenarioError(
-                    f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; the count model has no "
-                    f"shielding, so a source may sit at most {max_depth} m inside an obstacle (a leaking tank)",
+                    f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; a source may sit at most "
+                    f"{max_depth} m inside an obstacle (a leaking tank)",
                     f"{path}[{k}].position")
 
 
