@@ -25,12 +25,13 @@ are needed, ``(n_a, E)`` and ``(n_b, E)`` matrix products, and the rest is one b
 Discs use the closed form: the segment's parameter interval within ``r`` of the centre.
 
 For the case that matters, ``n`` detectors against ``N`` candidate sources,
-:meth:`Shielding.optical_depth_pairs` first culls the pairs that cannot cross an obstacle. For a
-convex obstacle, the ends' outcodes (Cohen-Sutherland: one bit per edge, set when the point is
-outside that edge's line) share a bit when both ends are outside one edge line, and then the chord
-is 0. For a disc, the ray must lie in the tangent cone seen from the detector and reach the disc.
-The exact chords are then computed for the remaining (detector, source, obstacle) triples only,
-gathered into flat arrays: the same arithmetic on a fraction of the pairs, still with no Python loop.
+:meth:`Shielding.optical_depth_pairs` first culls the pairs that cannot cross an obstacle: seen from
+a detector a convex obstacle lies inside a cone (between its extreme vertices; for a disc, between
+the tangents), and a ray outside the cone, or shorter than the obstacle's lower-bound distance, has
+chord 0; so has a ray whose ends' outcodes (Cohen-Sutherland: one bit per edge, set when the point
+is outside that edge's line) share a bit, both ends outside one edge line. The exact chords are
+then computed for the remaining (detector, source, obstacle) triples only, gathered into flat
+arrays: the same arithmetic on a fraction of the pairs, still with no Python loop.
 
 Obstacles are closed sets: a segment running along a face has the length of its overlap with the
 face as its chord, and a segment touching a corner or a tangent point has chord 0.
@@ -159,6 +160,12 @@ class Shielding:
             normals[j, :len(v)], normals[j, len(v):] = n, n[0]        # padding repeats a real edge line
             offsets[j, :len(v)] = np.einsum("mi,mi->m", n, v)
             offsets[j, len(v):] = offsets[j, 0]
+        verts = np.zeros((len(poly), m_max, 2))
+        for j, i in enumerate(poly):
+            v = np.asarray(obstacles[i].vertices, float)
+            verts[j, :len(v)], verts[j, len(v):] = v, v[-1]
+        self._verts = verts                                           # (P, M, 2), padding repeats a vertex
+        self._cent = verts.mean(axis=1) if len(poly) else np.zeros((0, 2))   # inside each convex obstacle
         self._n = normals.reshape(-1, 2).T.copy()                     # (2, P*M), polygon-major
         self._c = offsets.reshape(-1)                                 # (P*M,)
         self._m = m_max
@@ -283,14 +290,32 @@ class Shielding:
             return tau.reshape(n, nq)
         d = p[:, None, :] - q[None, :, :]                                     # (n, N, 2) source -> detector
         length = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
+        u = -d / np.where(length > 0, length, 1.0)[..., None]                 # detector -> source, unit
         if len(self._poly_ids):
             npoly = len(self._poly_ids)
             hp = (p @ self._n - self._c).reshape(n, npoly, self._m)           # (n, P, M) at the detectors
+            lb = hp.max(axis=2)                                               # lower bound of the distance
+            axis_ = self._cent[None] - p[:, None, :]                          # (n, P, 2)
+            axis_ /= np.maximum(np.linalg.norm(axis_, axis=2, keepdims=True), 1e-300)
+            rel = self._verts[None] - p[:, None, None, :]                     # (n, P, M, 2)
+            # each vertex's angle from the axis; from outside a convex obstacle they span less than pi
+            ang = np.arctan2(axis_[:, :, None, 0] * rel[..., 1] - axis_[:, :, None, 1] * rel[..., 0],
+                             np.einsum("ipmk,ipk->ipm", rel, axis_))
+            lo, hi = ang.min(axis=2) - 1e-9, ang.max(axis=2) + 1e-9           # (n, P)
+            ca, sa = axis_[..., 0], axis_[..., 1]
+            e1 = np.stack([ca * np.cos(lo) - sa * np.sin(lo), sa * np.cos(lo) + ca * np.sin(lo)], axis=-1)
+            e2 = np.stack([ca * np.cos(hi) - sa * np.sin(hi), sa * np.cos(hi) + ca * np.sin(hi)], axis=-1)
+            # u inside the cone: cross(e1, u) >= 0 and cross(u, e2) >= 0, one product for both
+            side = np.concatenate([np.stack([-e1[..., 1], e1[..., 0]], axis=1),
+                                   np.stack([e2[..., 1], -e2[..., 0]], axis=1)], axis=2)   # (n, 2, 2P)
+            cr = np.matmul(u, side)                                           # (n, N, 2P)
+            inside = (lb <= 0)[:, None, :]                                    # a detector in or on it: every ray
+            hit = (((cr[..., :npoly] >= 0) & (cr[..., npoly:] >= 0)) | inside) & (length[..., None] >= lb[:, None, :])
             hq = (self._n.T @ q.T - self._c[:, None]).reshape(npoly, self._m, nq)       # (P, M, N) at the sources
             # outcodes (Cohen-Sutherland): both ends outside one edge line, no chord; one bit per edge
             code_q = np.packbits(hq.transpose(2, 0, 1) > 0.0, axis=2, bitorder="little")   # (N, P, B)
             code_p = np.packbits(hp > 0.0, axis=2, bitorder="little")                     # (n, P, B)
-            hit = ~np.any(code_q[None] & code_p[:, None], axis=3)                        # (n, N, P)
+            hit &= ~np.any(code_q[None] & code_p[:, None], axis=3)
             h = np.flatnonzero(hit)             # ((i N + j) P + k): much faster than a 3-D nonzero
             if len(h):
                 flat, kk = np.divmod(h, npoly)                                # flat = i N + j
@@ -301,7 +326,6 @@ class Shielding:
                 f = self._fraction_poly(np.take(hq, jj * npoly + kk, axis=1), np.take(hpt, ii * npoly + kk, axis=1))
                 tau += np.bincount(flat, weights=f * self._mu_poly[kk] * length.reshape(-1)[flat], minlength=n * nq)
         if len(self._circ_ids):
-            u = -d / np.where(length > 0, length, 1.0)[..., None]             # detector -> source, unit
             cvec = self._circ[None, :, :2] - p[:, None, :]                    # (n, C, 2)
             dist = np.linalg.norm(cvec, axis=2)
             r = self._circ[:, 2]
