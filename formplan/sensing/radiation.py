@@ -14,7 +14,9 @@ with ``eta`` the detector efficiency [m², effective area times intrinsic effici
 attenuation [1/m] (0.0100 for the 662 keV line of Cs-137), ``B`` the background [counts/s] and
 ``r_d`` the detector's own radius: a detector never sits closer to a source than its own size.
 Counts in a step of ``dt`` are Poisson with mean ``lambda dt``, drawn from a seeded
-:class:`numpy.random.Generator`. Obstacles do not shield (the paper's field has no shielding either).
+:class:`numpy.random.Generator`. By default obstacles do not shield (the paper's field has no
+shielding either); with a :class:`~formplan.sensing.Shielding` each source's term is multiplied by
+its ray's transmission ``exp(-sum_k mu_k L_k)`` (:mod:`formplan.sensing.shielding`).
 
 Dose-rate calibration (MR-10-J)
 -------------------------------
@@ -32,8 +34,8 @@ Sources inside obstacles
 ------------------------
 A source may sit inside an obstacle (DESIGN.md puts the leak inside a small tank at the goal so no
 detector sits on it) but at most ``max_depth`` = 1.5 m inside its surface; deeper (say at the centre
-of a 10 m containment building) is rejected by :func:`check_sources`, because the model has no
-shielding and would see the source through metres of concrete as through air.
+of a 10 m containment building) is rejected by :func:`check_sources`: without shielding the model
+would see the source through metres of concrete as through air.
 """
 
 from __future__ import annotations
@@ -44,17 +46,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formplan.errors import FormplanError, ScenarioError
+from formplan.errors import RadiationError, ScenarioError
+from formplan.sensing.shielding import Shielding
 
 if TYPE_CHECKING:  # annotations only: formplan.scenario pulls in pydantic, FCL and OMPL, a measured
     # import-time cost that importing formplan.sensing does not otherwise pay
     from formplan.scenario import RadiationSpec
 
 _FOUR_PI = 4.0 * math.pi
-
-
-class RadiationError(FormplanError, ValueError):
-    """Radiation settings or detector readings that cannot be used (negative, non-finite, out of range)."""
 
 
 #: Largest source strength [Bq] (a scenario's ``radiation.sources[k].strength`` too): far above any
@@ -112,6 +111,9 @@ class RadiationField:
         ``B`` [counts/s] added to every detector.
     detector_radius:
         ``r_d`` [m]; the smallest distance the model uses.
+    shielding:
+        Obstacles' attenuation along each source-to-detector ray (:class:`~formplan.sensing.Shielding`);
+        None (the default): obstacles do not shield.
     """
 
     sources: tuple[PointSource, ...] = ()
@@ -119,6 +121,7 @@ class RadiationField:
     attenuation: float = 0.0100
     background: float = 0.5
     detector_radius: float = 0.1
+    shielding: Shielding | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sources", tuple(self.sources))
@@ -157,7 +160,10 @@ class RadiationField:
         p = np.asarray(points, float)
         out = np.full(p.shape[:-1], self.background)
         for s in self.sources:
-            out = out + s.strength * self.geometry(np.linalg.norm(p - s.position, axis=-1))
+            g = self.geometry(np.linalg.norm(p - s.position, axis=-1))
+            if self.shielding is not None:
+                g = g * self.shielding.transmission(s.position, p)
+            out = out + s.strength * g
         return out
 
 
@@ -289,10 +295,10 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
 
     The rule (the scenario key ``radiation.max_source_depth``, see ``docs/scenarios.md``): a source may
     sit *inside* an obstacle -- DESIGN.md puts the leak inside a small tank at the goal, so no detector
-    sits on it -- but only within ``max_depth`` [m] of that obstacle's surface. The model has no
-    shielding, so a source buried deep in a building (say at the centre of the 10 m reactor
+    sits on it -- but only within ``max_depth`` [m] of that obstacle's surface. Without shielding
+    (the default), a source buried deep in a building (say at the centre of the 10 m reactor
     containment) would be seen through metres of concrete as through air: that scenario is an error,
-    not a measurement.
+    not a measurement. The rule holds with shielding too.
 
     Parameters
     ----------
@@ -322,13 +328,15 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
             if depth > max_depth:
                 name = (names or [])[int(near.obstacle[k])] if names else f"obstacles[{int(near.obstacle[k])}]"
                 raise ScenarioError(
-                    f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; the count model has no "
-                    f"shielding, so a source may sit at most {max_depth} m inside an obstacle (a leaking tank)",
+                    f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; a source may sit at most "
+                    f"{max_depth} m inside an obstacle (a leaking tank)",
                     f"{path}[{k}].position")
 
 
 def field_from_spec(spec: RadiationSpec, world, names: list[str] | None = None) -> tuple[RadiationField, DetectorSpec]:
     """The field and detector calibration of a scenario's ``radiation`` section, its sources checked.
+
+    Obstacles shield only when the section has ``shielding`` (:class:`~formplan.sensing.Shielding`).
 
     Parameters
     ----------
@@ -339,7 +347,13 @@ def field_from_spec(spec: RadiationSpec, world, names: list[str] | None = None) 
     names:
         The obstacles' names, for the error message.
     """
+    shielding = None
+    if spec.shielding is not None:
+        try:
+            shielding = Shielding(world, dict(spec.shielding.obstacles), spec.shielding.default)
+        except RadiationError as exc:
+            raise ScenarioError(str(exc), "radiation.shielding.obstacles") from None
     fld = RadiationField(tuple(PointSource(s.position, s.strength) for s in spec.sources), spec.efficiency,
-                         spec.attenuation, spec.background, spec.detector_radius)
+                         spec.attenuation, spec.background, spec.detector_radius, shielding)
     check_sources(fld, world, names, max_depth=spec.max_source_depth)
     return fld, DetectorSpec(spec.dose_per_count, spec.max_dose_rate)
