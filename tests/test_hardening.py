@@ -682,6 +682,39 @@ def test_check_catches_what_run_rejects_later(tmp_path, changes, words):
     rejected(["check", str(scenario(tmp_path, **changes))], tmp_path, *words)
 
 
+# what `python benchmarks/bad_input_campaign.py --group keys` found: values `check` accepted and `run` then
+# crashed on (a traceback) or hung with; each is now refused by the scenario's validation, by `check` and
+# `run` alike
+CAMPAIGN_FOLLOW_UPS = [  # (changes, words of the message)
+    ({"control.v_max": 1e-300}, ["control.v_max", "at least 1e-06"]),            # v**2 = 0: ZeroDivisionError
+    ({"control.reference_speed": 1e-300}, ["control.reference_speed", "at least 1e-06"]),  # the same
+    ({"control.a_max": 1e-300}, ["control.a_max", "at least 1e-06"]),            # the timing stalled
+    ({"control.a_lat_max": 1e-300}, ["control.a_lat_max", "at least 1e-06"]),    # reference times not increasing
+    ({"control.scale_rate_max": 1e-300}, ["control.scale_rate_max", "at least 1e-06"]),  # the timing stalled
+    ({"control.duration_max": 1e-300}, ["control.duration_max", "one step of dt"]),  # no step: IndexError
+    ({"control.prediction_horizon": 1e6}, ["control.prediction_horizon", "duration_max"]),  # 2e7 steps: a hang
+    ({"control.mpc.r_rate": 0}, ["control.mpc.r_rate", "greater than 0"]),       # the MPC's QP not convex
+]
+
+
+@pytest.mark.parametrize("command", [["check"], ["run", "--out", "o", "--no-animation", "--quiet"]])
+@pytest.mark.parametrize(("changes", "words"), CAMPAIGN_FOLLOW_UPS)
+def test_what_check_accepts_run_does_not_reject(tmp_path, changes, words, command):
+    path = scenario(tmp_path, **changes)
+    rejected([command[0], str(path), *command[1:]], tmp_path, *words)
+
+
+def test_moving_mean_of_a_run_shorter_than_its_window():
+    """A run of a few steps (``duration_max`` of one ``dt``) plots its dose rate: the mean's window is
+    cut to the series (np.convolve's ``same`` mode returns the longer of the two)."""
+    from formplan.report.figures import _moving_mean
+
+    x = np.array([[1.0, 2.0], [2.0, np.nan], [4.0, 6.0]])
+    m = _moving_mean(x, 20)
+    np.testing.assert_allclose(m, [[1.5, 2.0], [7 / 3, 4.0], [3.0, 6.0]])
+    np.testing.assert_allclose(_moving_mean(x[:1], 20), x[:1])
+
+
 def test_no_message_names_an_internal_settings_path():
     """Settings built in code name their scenario key (``control.dt``), never ``simulation.dt``."""
     from formplan.scenario import ControlSpec, FaultsSpec

@@ -79,7 +79,7 @@ def test_settings_validation():
     with pytest.raises(SimulationError, match="reference_speed"):
         SimulationSettings(reference_speed=1.5)
     # built in code, a bad value is named by its scenario key
-    with pytest.raises(SimulationError, match=r"^control\.mpc\.r_rate: Input should be greater than or equal to 0"):
+    with pytest.raises(SimulationError, match=r"^control\.mpc\.r_rate: Input should be greater than 0"):
         SimulationSettings(mpc={"r_rate": -1.0})
     with pytest.raises(SimulationError, match=r"^control\.control_dt: must be a multiple of dt"):
         SimulationSettings(dt=0.05).replace(control_dt=0.12)

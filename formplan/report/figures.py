@@ -124,8 +124,9 @@ def _draw_lost(ax, sim, t: float | None = None) -> None:
 
 
 def _moving_mean(x: np.ndarray, w: int) -> np.ndarray:
-    """Moving mean over ``w`` samples along axis 0, ignoring NaN (missing readings)."""
-    kern = np.ones(w)
+    """Moving mean over ``w`` samples along axis 0, ignoring NaN (missing readings); ``(T, ...)`` in and
+    out (a series shorter than the window is averaged over its own length)."""
+    kern = np.ones(max(1, min(w, len(x))))  # np.convolve's "same" is as long as the longer of the two
     ok = np.isfinite(x)
     num = np.apply_along_axis(lambda c: np.convolve(c, kern, mode="same"), 0, np.where(ok, x, 0.0))
     den = np.apply_along_axis(lambda c: np.convolve(c, kern, mode="same"), 0, ok.astype(float))

@@ -6,7 +6,7 @@ planner's APF-RRT* options take their defaults and checks from the planner's own
 
 Every number is finite, and within a documented range, before anything reaches FCL, OMPL or numpy's
 generators: coordinates and lengths at most :data:`MAX_LENGTH` in magnitude, durations at most
-:data:`MAX_DURATION`, rates, gains and weights at most :data:`MAX_GAIN`, seeds in
+:data:`MAX_DURATION`, positive rates, gains and weights in ``[MIN_GAIN, MAX_GAIN]``, seeds in
 ``[0, SEED_LIMIT)``. The limits are far beyond any plant, and far enough from the floating-point range
 that no product FCL or the planner forms of them overflows. A boolean is never taken for a number.
 """
@@ -17,8 +17,8 @@ import math
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
-                      model_validator)
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo,
+                      field_validator, model_validator)
 
 from formplan.errors import FaultError, SimulationError
 from formplan.geometry.world import MAX_COORDINATE
@@ -40,6 +40,12 @@ MIN_TIME_LIMIT = 1.0e-3
 
 #: Largest rate, gain, weight, scale or speed, in its own unit.
 MAX_GAIN = 1.0e6
+
+
+#: Smallest positive rate, gain, weight, scale or speed, in its own unit (``1 / MAX_GAIN``): the
+#: products and squares the timing, the smoother and the MPC form of a few of them stay normal
+#: floating-point numbers (``1e-300 ** 2`` is 0, and a speed limit of 0 stalls the timing).
+MIN_GAIN = 1.0 / MAX_GAIN
 
 
 #: Seeds are unsigned 32-bit integers: ``[0, SEED_LIMIT)`` (what numpy's and OMPL's generators take).
@@ -82,7 +88,14 @@ def _number(v: Any) -> Any:
 _NoBool = BeforeValidator(_number)
 
 
-Positive = Annotated[float, Field(gt=0, le=MAX_GAIN, allow_inf_nan=False), _NoBool]
+def _not_tiny(v: float) -> float:
+    """A positive rate, gain, weight, scale or speed is at least :data:`MIN_GAIN`."""
+    if v < MIN_GAIN:
+        raise ValueError(f"must be at least {MIN_GAIN:g}")
+    return v
+
+
+Positive = Annotated[float, Field(gt=0, le=MAX_GAIN, allow_inf_nan=False), _NoBool, AfterValidator(_not_tiny)]
 
 
 NonNegative = Annotated[float, Field(ge=0, le=MAX_GAIN, allow_inf_nan=False), _NoBool]
@@ -429,8 +442,9 @@ class MPCSpec(_Settings):
 
     q_track: Positive = 10.0
     """Weight of the squared position error [1/m²]."""
-    r_rate: NonNegative = 1e-3
-    """Weight of the squared input change ``|u_k - u_(k-1)|²`` [s²/m²]."""
+    r_rate: Positive = 1e-3
+    """Weight of the squared input change ``|u_k - u_(k-1)|²`` [s²/m²]; positive (it alone makes the
+    MPC's QP strictly convex in the inputs)."""
     terminal_weight: Positive = 1.0
     """Multiplier of ``q_track`` at the horizon's last step [-]."""
     accel_factor: Positive = 2.0
@@ -470,11 +484,12 @@ class ControlSpec(_Settings):
     run the MPC; False: the paper's baseline, the formation's centre timed at ``v_max`` and a plain
     proportional leader tracker with the global speed cap."""
     duration_max: Duration = 600.0
-    """Hard stop of the simulation [s]; at most :data:`MAX_STEPS` steps of ``dt``."""
+    """Hard stop of the simulation [s]; at least one and at most :data:`MAX_STEPS` steps of ``dt``."""
     hold_time: NonNegativeDuration = 10.0
     """The reference holds the start pose this long while the scattered robots assemble [s]."""
-    reference_speed: Annotated[float, Field(gt=0, le=1)] = 0.8
-    """The reference is timed at this fraction of ``v_max`` [-]; the rest is headroom to correct."""
+    reference_speed: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False), _NoBool, AfterValidator(_not_tiny)] = 0.8
+    """The reference is timed at this fraction of ``v_max`` [-], in ``[MIN_GAIN, 1]``; the rest is
+    headroom to correct."""
     tail_time: NonNegativeDuration = 5.0
     """Simulated time after the reference ends, while the formation settles at the goal [s]."""
     tracker_gain: Positive = 1.0
@@ -500,7 +515,8 @@ class ControlSpec(_Settings):
     stamp. ``none``: eq. (5) exactly as the paper writes it."""
     prediction_horizon: NonNegativeDuration = 1.0
     """How far back a follower keeps its own positions (``own-motion``: older stamps are clipped to it)
-    or the reference evaluated ahead of time (``reference``: older stamps are evaluated directly) [s]."""
+    or the reference evaluated ahead of time (``reference``: older stamps are evaluated directly) [s];
+    at most ``duration_max`` (the buffer holds that many steps of every robot)."""
     mpc: MPCSpec = Field(default_factory=MPCSpec)
     """The leaders' MPC weights."""
 
@@ -521,6 +537,17 @@ class ControlSpec(_Settings):
         if dt is not None and v / dt > MAX_STEPS:
             raise ValueError(f"{v:g} s is {v / dt:.3g} steps of dt = {dt:g} s, more than {MAX_STEPS:.0e}; "
                              "raise dt or lower duration_max")
+        if dt is not None and v < dt:
+            raise ValueError(f"must be at least one step of dt = {dt:g} s")
+        return v
+
+    @field_validator("prediction_horizon")
+    @classmethod
+    def _within_the_run(cls, v: float, info: ValidationInfo) -> float:
+        longest = info.data.get("duration_max")
+        if longest is not None and v > longest:
+            raise ValueError(f"must be at most duration_max = {longest:g} s (a follower would keep more "
+                             "steps than the run has)")
         return v
 
     @property
