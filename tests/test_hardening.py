@@ -554,6 +554,37 @@ def test_interrupted_command_keeps_earlier_work(tmp_path, monkeypatch, signal_na
     _no_staging(tmp_path)
 
 
+def _interrupted_runs(tasks):
+    raise KeyboardInterrupt
+    yield
+
+
+def _terminated_runs(tasks):
+    _terminate()
+    yield
+
+
+@pytest.mark.parametrize(("signal_name", "code"), [("SIGINT", 130), ("SIGTERM", 143)])
+@pytest.mark.parametrize("force", [False, True])
+def test_interrupted_table1_keeps_earlier_work(tmp_path, monkeypatch, signal_name, code, force):
+    """An interrupt during Table 1's runs (the benchmark harness turns it into BenchmarkInterrupted):
+    exit 130 / 143 in one line, ``--out`` as it was, no staging left."""
+    from ompl_planners.benchmark import executors
+
+    monkeypatch.setattr(executors, "_inline", _interrupted_runs if signal_name == "SIGINT" else _terminated_runs)
+    out = tmp_path / "o"
+    if force:
+        _old(out)
+    ran = cli(["table1", "--runs", "1", "--workers", "0", "--out", "o"] + (["--force"] if force else []), tmp_path)
+    assert ran.code == code, ran.err
+    assert "Traceback" not in ran.err and len(ran.lines) == 1, ran.err
+    if force:
+        _assert_old_intact(out)
+    else:
+        assert not out.exists()
+    _no_staging(tmp_path)
+
+
 @pytest.mark.slow
 def test_interrupted_report_keeps_earlier_run(tmp_path, monkeypatch):
     """Ctrl-C while ``run`` writes its figures (after planning and simulating): the earlier results stay."""
@@ -694,6 +725,10 @@ CAMPAIGN_FOLLOW_UPS = [  # (changes, words of the message)
     ({"control.duration_max": 1e-300}, ["control.duration_max", "one step of dt"]),  # no step: IndexError
     ({"control.prediction_horizon": 1e6}, ["control.prediction_horizon", "duration_max"]),  # 2e7 steps: a hang
     ({"control.mpc.r_rate": 0}, ["control.mpc.r_rate", "greater than 0"]),       # the MPC's QP not convex
+    ({"radiation.dose_per_count": 1e-300}, ["radiation.dose_per_count", "at least 1e-06"]),  # a dose plot's
+    # colour scale from 0 to 0
+    ({"radiation.max_source_depth": 0}, ["radiation.sources[0].position", "inside obstacle 'tank'"]),  # only
+    # `run` built the radiation field that checks it (`check` now builds it too)
 ]
 
 

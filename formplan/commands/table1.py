@@ -25,7 +25,8 @@ from tqdm import tqdm
 from formplan.commands import _args
 from formplan.commands._output import staged_output
 from formplan.planning import BenchmarkInputError, ScenarioProblemFactory
-from ompl_planners.benchmark import BenchmarkError, BenchmarkRequest, PlannerConfig, run_benchmark
+from ompl_planners.benchmark import (BenchmarkError, BenchmarkInterrupted, BenchmarkRequest, PlannerConfig,
+                                     run_benchmark)
 
 #: The paper's Table 1: p_threshold -> (mean time [s], mean path length, mean iterations).
 PAPER = {0.1: (1.331, 165.682, 295.660), 0.2: (0.985, 168.176, 245.880), 0.3: (0.7270, 164.859, 213.060),
@@ -75,7 +76,14 @@ def run(args: argparse.Namespace) -> int:
     with staged_output(out, OUTPUTS, args.force) as stage:
         with tqdm(total=len(configs) * args.runs, unit="run", desc="table1", file=sys.stderr,
                   disable=not sys.stderr.isatty()) as bar:
-            result = run_benchmark(factory, configs, request, workers=args.workers, progress=lambda r: bar.update(1))
+            try:
+                result = run_benchmark(factory, configs, request, workers=args.workers,
+                                       progress=lambda r: bar.update(1))
+            except BenchmarkInterrupted as stop:
+                # the table needs every run: nothing is written (the staging directory goes, an earlier
+                # result stays), and the interrupt (Ctrl-C, or SIGTERM as Terminated) goes on to the CLI
+                interrupt = stop.__context__
+                raise (interrupt if isinstance(interrupt, KeyboardInterrupt) else KeyboardInterrupt()) from None
         result.to_database(stage / "table1.db", stage / "table1.log")
         report = build_report(result, sc.name, max_it, sc.planner.range)
         (stage / "table1.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")

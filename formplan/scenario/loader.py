@@ -31,6 +31,7 @@ from formplan.scenario.maps import load_movingai_map, load_ros_map
 from formplan.scenario.spec import (MAX_MAP_RADII, MAX_OBSTACLES, BoxSpec, CircleSpec, ControlSpec, FaultsSpec,
                                     FormationSpec, MapSpec, MissionSpec, PlannerSpec, PoseSpec, RadiationSpec,
                                     ScenarioSpec, describe_validation_error, safe_name)
+from formplan.sensing.radiation import field_from_spec
 
 
 @dataclass
@@ -422,6 +423,7 @@ def _check_mission(sc: Scenario, check_poses: bool) -> None:
     for k, s in enumerate(sc.radiation.sources):
         if not sc.world.inside_bounds(np.array(s.position))[0]:
             raise ScenarioError(f"source at {list(s.position)} is outside the map", f"radiation.sources[{k}].position")
+    field_from_spec(sc.radiation, sc.world, sc.obstacle_names)  # what the run builds: no source buried deep
 
 
 def _check_counts(sc: Scenario) -> None:
