@@ -725,10 +725,10 @@ CAMPAIGN_FOLLOW_UPS = [  # (changes, words of the message)
     ({"control.duration_max": 1e-300}, ["control.duration_max", "one step of dt"]),  # no step: IndexError
     ({"control.prediction_horizon": 1e6}, ["control.prediction_horizon", "duration_max"]),  # 2e7 steps: a hang
     ({"control.mpc.r_rate": 0}, ["control.mpc.r_rate", "greater than 0"]),       # the MPC's QP not convex
-    ({"radiation.dose_per_count": 1e-300}, ["radiation.dose_per_count", "at least 1e-06"]),  # a dose plot's
-    # colour scale from 0 to 0
-    ({"radiation.max_source_depth": 0}, ["radiation.sources[0].position", "inside obstacle 'tank'"]),  # only
-    # `run` built the radiation field that checks it (`check` now builds it too)
+    ({"radiation.dose_per_count": 1e-300}, ["radiation.dose_per_count", "at least 1e-06"]),  # a 0-to-0 colour scale
+    # only `run` built the radiation field that checks the source's depth (every command's loader now does)
+    ({"radiation.max_source_depth": 0}, ["radiation.sources[0].position", "inside obstacle 'tank'",
+                                         "radiation.max_source_depth"]),
 ]
 
 

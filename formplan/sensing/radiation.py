@@ -323,7 +323,8 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
                 name = (names or [])[int(near.obstacle[k])] if names else f"obstacles[{int(near.obstacle[k])}]"
                 raise ScenarioError(
                     f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; the count model has no "
-                    f"shielding, so a source may sit at most {max_depth} m inside an obstacle (a leaking tank)",
+                    f"shielding, so a source may sit at most {max_depth:g} m inside an obstacle (a leaking tank; "
+                    f"radiation.max_source_depth)",
                     f"{path}[{k}].position")
 
 
