@@ -329,7 +329,7 @@ def check_sources(field: RadiationField, world, names: list[str] | None = None, 
                 name = (names or [])[int(near.obstacle[k])] if names else f"obstacles[{int(near.obstacle[k])}]"
                 raise ScenarioError(
                     f"source at {pos[k].tolist()} is {depth:.2f} m inside obstacle '{name}'; a source may sit at most "
-                    f"{max_depth} m inside an obstacle (a leaking tank)",
+                    f"{max_depth:g} m inside an obstacle (a leaking tank; radiation.max_source_depth)",
                     f"{path}[{k}].position")
 
 
