@@ -191,3 +191,17 @@ def test_scenario_shielding_keys():
         with pytest.raises(ScenarioError) as exc:
             scenario_from_dict(paper_plant_doc({"default": value}))
         assert "radiation.shielding.default" in exc.value.path
+
+
+def test_check_says_the_live_estimate_ignores_shielding(tmp_path, capsys):
+    import yaml
+
+    from formplan.cli import main
+    from formplan.sensing import SHIELDING_NOTE
+    path = tmp_path / "shielded.yaml"
+    path.write_text(yaml.safe_dump(paper_plant_doc({"default": "concrete", "obstacles": {"leaking-tank": "steel"}})))
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert f"shielding  default concrete, 1 obstacle(s) named; {SHIELDING_NOTE}" in out
+    assert main(["check", "paper-plant"]) == 0
+    assert "shielding" not in capsys.readouterr().out  # no key, no note

@@ -10,6 +10,7 @@ import numpy as np
 from formplan.errors import ScenarioError
 from formplan.planning import centre_map, unreachable_reason
 from formplan.scenario import load_scenario
+from formplan.sensing import SHIELDING_NOTE
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"obstacles  {len(sc.world.obstacles)} (" + ", ".join(f"{v} {k}" for k, v in sorted(kinds.items())) + ")")
     print(f"formation  {f.n} robots, {len(f.edges)} edges, leaders {list(f.leaders)}, radius {f.robot_radius:g} m")
     print(f"mission    mode {sc.mission.mode}, scale range {list(sc.mission.scale_range)}")
+    shield = sc.radiation.shielding
+    if shield is not None:
+        print(f"shielding  default {shield.default}, {len(shield.obstacles)} obstacle(s) named; {SHIELDING_NOTE}")
     for which in ("start", "goal"):
         pose = sc.pose(which)
         state = "valid" if problems[which] is None else f"INVALID: {problems[which]}"

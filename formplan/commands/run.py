@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     # cvxpy, the simulation) and the report's matplotlib are a measured part of that start-up
     from formplan.mission import run_mission
     from formplan.report import comparison, write_report
+    from formplan.sensing import SHIELDING_NOTE
 
     t_start = time.perf_counter()
     ou.setLogLevel(ou.LOG_WARN)  # OMPL's per-solve "Info:" lines are not the run's output (formplan plan does the same)
@@ -124,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
               f"min robot distance {m.min_robot_robot_distance_m:.3f} m")
         if est:
             print(f"source estimate ({est['x']:.2f}, {est['y']:.2f}), strength {est['strength']:.3g} Bq"
-                  + (f", error {est['error_m']:.3f} m" if est["error_m"] is not None else ""))
+                  + (f", error {est['error_m']:.3f} m" if est["error_m"] is not None else "")
+                  + (f" ({SHIELDING_NOTE})" if sc.radiation.shielding is not None else ""))
         log = sim.faults
         if log is not None:
             for e in log.events:

@@ -2,7 +2,7 @@
 
 from formplan.sensing.radiation import (DetectorSpec, Detectors, PointSource, RadiationError, RadiationField, Reading,
                                         check_readings, check_sources, field_from_spec)
-from formplan.sensing.estimator import EstimatorSettings, SourceEstimate, SourceEstimator
+from formplan.sensing.estimator import SHIELDING_NOTE, EstimatorSettings, SourceEstimate, SourceEstimator
 from formplan.sensing.posterior import CredibleRegion, PosteriorSettings, SourcePosterior
 from formplan.sensing.shielding import MATERIALS, MU_CONCRETE, MU_STEEL, Shielding, attenuation_coefficient
 
@@ -19,6 +19,7 @@ __all__ = [
     "RadiationError",
     "RadiationField",
     "Reading",
+    "SHIELDING_NOTE",
     "Shielding",
     "SourceEstimate",
     "SourceEstimator",

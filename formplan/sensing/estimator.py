@@ -30,6 +30,10 @@ import numpy as np
 
 from formplan.sensing.radiation import _FOUR_PI, RadiationError, RadiationField, _positive, check_readings
 
+#: What the commands say when a scenario's obstacles shield: :class:`SourceEstimator`'s count model
+#: has no shielding (:class:`~formplan.sensing.posterior.SourcePosterior` has).
+SHIELDING_NOTE = ("the live source estimate does not model the obstacles' shielding, so it is biased where "
+                  "walls lie between the source and the robots")
 
 @dataclass(frozen=True)
 class EstimatorSettings:
