@@ -202,3 +202,18 @@ def test_unknown_corridor_option_names_it():
     sc = load_scenario(TWO_ROOMS)
     with pytest.raises(TypeError, match="bogus"):
         plan(sc, "corridor", bogus=1)
+
+
+@pytest.mark.slow
+def test_the_corridor_planner_reuses_a_centre_map_built_with_its_settings(monkeypatch):
+    import formplan.planning.corridor as corridor
+
+    sc = load_scenario(TWO_ROOMS)
+    given = centre_map(sc)
+    assert given.request == (math.radians(10.0), None, None)
+    built = []
+    monkeypatch.setattr(corridor, "centre_map", lambda *a, **k: built.append(a[1:]) or centre_map(*a, **k))
+    res = plan(sc, "corridor", seed=7, centre=given)
+    assert res.solved and built == []  # the given map fits the default settings: not built again
+    plan(sc, "corridor", seed=7, centre=given, resolution=2 * given.h, time_limit=2.0)
+    assert built == [(math.radians(10.0), 2 * given.h)]  # another resolution: its own map

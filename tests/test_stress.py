@@ -811,3 +811,24 @@ def test_cli_verify_refuses_a_complex_matrix(tmp_path, capsys):
     np.save(tmp_path / "om.npy", design_stress(zhao_seven_agent()).omega + 1j)
     assert main(["stress", str(src), "--verify", str(tmp_path / "om.npy")]) == 2
     assert "omega: expected real numbers, got a complex matrix" in capsys.readouterr().err
+
+
+def test_design_problem_stops_reweighting_once_the_goal_holds(monkeypatch):
+    from formplan.formation.stress.problem import StressProblem
+
+    calls = []
+    ipm_solve = solve_mod.BACKENDS["ipm"]
+    monkeypatch.setitem(solve_mod.BACKENDS, "ipm", lambda pb, **kw: calls.append(pb.scale) or ipm_solve(pb, **kw))
+    f = grid_formation(20)
+    pb = StressProblem.from_formation(f, objective="followers")
+    first = solve_mod.design_problem(f, pb, method="ipm", enough=lambda d: True)
+    assert len(calls) == 1 and calls[0] is None and first.checks.passed  # the unscaled solve met the goal
+    calls.clear()
+    never = solve_mod.design_problem(f, pb, method="ipm", enough=lambda d: False)
+    assert len(calls) >= 2 and never.checks.passed
+    solves_never = len(calls)
+    calls.clear()
+    plain = solve_mod.design_problem(f, pb, method="ipm")
+    # a goal never met reweights exactly as without one
+    assert len(calls) == solves_never
+    np.testing.assert_allclose(plain.weights, never.weights, rtol=1e-9, atol=1e-12)

@@ -185,13 +185,16 @@ def centre_map(scenario: Scenario, heading_step: float = math.radians(10.0), res
     heads = heading_set(tuple(m.heading_range), heading_step, extra=(start[2], goal[2]))
     fps = [Footprint(float(h), a, b) for h in heads for a, b in pairs]
     reach = float(np.max(np.linalg.norm(r, axis=1)))
+    asked_cap = cap
     cap = float(m.clearance + 0.5) if cap is None else float(cap)
     windows = []
     for q in (start, goal):
         s_big = float(max(q[3:]))
         windows.append(([Footprint(float(q[2]), float(q[3]), float(q[-1]))], q[:2],
                         reach * s_big + f.robot_radius + cap + 1.0))
-    return CentreMap(scenario.world, r, f.robot_radius, fps, resolution=resolution, cap=cap, windows=windows)
+    cmap = CentreMap(scenario.world, r, f.robot_radius, fps, resolution=resolution, cap=cap, windows=windows)
+    cmap.request = (heading_step, resolution, asked_cap)
+    return cmap
 
 
 def reachability_message(scenario: Scenario, reach: Reachability) -> str:
@@ -862,10 +865,12 @@ def corridor_path(scenario: Scenario, settings: CorridorSettings, time_limit: fl
     stop_at_first:
         The centre planner stops at its first solution.
     cmap:
-        A centre map to reuse (default: built here).
+        A centre map to reuse when :func:`centre_map` built it with the settings' heading step and
+        resolution (otherwise, and by default, built here).
     """
     m, f = scenario.mission, scenario.formation
-    cmap = cmap or centre_map(scenario, settings.heading_step, settings.resolution)
+    if cmap is None or cmap.request != (settings.heading_step, settings.resolution, None):
+        cmap = centre_map(scenario, settings.heading_step, settings.resolution)  # none given, or built otherwise
     start, goal = scenario.pose("start"), scenario.pose("goal")
     reach = cmap.reachability(start[:2], goal[:2])
     empty = np.zeros((0, scenario.pose_dim))

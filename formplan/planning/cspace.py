@@ -274,6 +274,10 @@ class CentreMap:
         around ``centre`` (the start's and goal's own footprints).
     """
 
+    #: ``(heading_step, resolution, cap)`` as asked of :func:`~formplan.planning.corridor.centre_map`
+    #: (``None`` for a map built directly), so a caller can tell whether the map fits its settings.
+    request: tuple[float, float | None, float | None] | None = None
+
     def __init__(self, world: World, r: np.ndarray, radius: float, footprints: list[Footprint],
                  resolution: float | None = None, cap: float = 1.0,
                  windows: list[tuple[list[Footprint], np.ndarray, float]] = ()) -> None:

@@ -338,10 +338,10 @@ def plan(scenario: Scenario, planner: str | None = None, time_limit: float | Non
         Clearance [m] a shortcut keeps wherever the planner's path had it (default:
         :func:`mission_clearance`).
     centre:
-        The scenario's centre map (:func:`~formplan.planning.corridor.centre_map` with its default
-        heading step and resolution) when the caller has built it already, for a reachability check of
-        its own say: the check and the corridor planner reuse it instead of building it again (a
-        corridor planner given another heading step or resolution builds its own).
+        The scenario's centre map (:func:`~formplan.planning.corridor.centre_map`) when the caller has
+        built it already, for a reachability check of its own say: the check and the corridor planner
+        reuse it instead of building it again (the corridor planner only when the map was built with its
+        heading step and resolution).
     **planner_options:
         Overrides of the options :func:`apf_options` gives: any field of
         :class:`ompl_planners.APFRRTstarSettings` (``range``, ``goal_bias``, ``k_rep``, ``max_iterations``,
@@ -453,9 +453,6 @@ def _plan_corridor(scenario: Scenario, time_limit: float, seed: int, stop_at_fir
         raise TypeError(f"plan: unknown option {unknown[0]!r} for the corridor planner; its options: "
                         f"{', '.join(CORRIDOR_OPTIONS)}")
     settings = CorridorSettings(**options)
-    default = CorridorSettings()
-    if (settings.heading_step, settings.resolution) != (default.heading_step, default.resolution):
-        centre = None  # a map built with other settings than the default ones
     t0, c0 = time.perf_counter(), time.process_time()
     out = corridor_path(scenario, settings, time_limit, seed, stop_at_first, cmap=centre)
     solve_time = time.perf_counter() - t0

@@ -143,21 +143,6 @@ class _StepLength:
         self.chol = chol
         self.inv = None
 
-    def bracket(self, base: np.ndarray, dmat, levels: int = 4) -> float:
-        """A lower bound within ``2^-levels`` of ``min(1, t_max)``, ``t_max`` the largest ``t`` with
-        ``base + t D >= 0`` (``base`` positive definite, dense), by Cholesky tests of the trial points."""
-        dd = dmat.toarray() if sp.issparse(dmat) else dmat
-        if not _lapack.dpotrf(base + dd, lower=1)[1]:
-            return 1.0
-        lo, hi = 0.0, 1.0
-        for _ in range(levels):
-            mid = 0.5 * (lo + hi)
-            if _lapack.dpotrf(base + mid * dd, lower=1)[1]:
-                hi = mid
-            else:
-                lo = mid
-        return lo
-
     def __call__(self, dmat, tol: float = 1e-6) -> float:
         n, chol = self.n, self.chol
         if n <= DENSE_MAX_N:
@@ -183,6 +168,22 @@ class _StepLength:
         return np.inf if emin >= 0 else -1.0 / emin
 
 
+def _bracket_step(base: np.ndarray, dmat, levels: int = 4) -> float:
+    """A lower bound within ``2^-levels`` of ``min(1, t_max)``, ``t_max`` the largest ``t`` with
+    ``base + t D >= 0`` (``base`` positive definite, dense), by Cholesky tests of the trial points."""
+    dd = dmat.toarray() if sp.issparse(dmat) else dmat
+    if not _lapack.dpotrf(base + dd, lower=1)[1]:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(levels):
+        mid = 0.5 * (lo + hi)
+        if _lapack.dpotrf(base + mid * dd, lower=1)[1]:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
 def _schur_solver(schur: np.ndarray):
     """``v -> schur^{-1} v`` by Cholesky (LAPACK directly: the small solves are overhead-bound), or by
     the pseudo-inverse when round-off has made ``schur`` indefinite."""
@@ -191,8 +192,7 @@ def _schur_solver(schur: np.ndarray):
         return np.linalg.pinv(schur, hermitian=True).__matmul__
 
     def solve_(v: np.ndarray) -> np.ndarray:
-        out, info_s = _lapack.dpotrs(low, v, lower=1)
-        return out
+        return _lapack.dpotrs(low, v, lower=1)[0]
 
     return solve_
 
@@ -377,8 +377,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         if dense:
             # the predictor's steps only set the centring (Mehrotra's sigma): a bracket by Cholesky tests
             # is accurate enough there and several times cheaper than the eigenvalue
-            ap = step_x.bracket(x, dx_a)
-            ad = step_s.bracket(s_mat, ds_a)
+            ap = _bracket_step(x, dx_a)
+            ad = _bracket_step(s_mat, ds_a)
         else:
             ap = min(1.0, step_x(dx_a, 1e-3))
             ad = min(1.0, step_s(ds_a, 1e-3))

@@ -286,18 +286,19 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
         return _design(formation, omega, report, "ipm" if sol.solver == "ipm" else "sdp", sol.solver, sol.status,
                        elapsed, sol.iterations, gap, pb.objective, (sol, best[1]))
 
-    best, done = (sol, pb), None
+    best = (sol, pb)
+    checked: tuple[StressSolution, StressDesign | None] | None = None  # the last solution ``enough`` saw
     if pb.objective == "followers" and not sol.infeasible:
         fol = list(formation.followers)
         for _ in range(reweights):
             if enough is not None:
                 try:
-                    done = finish(best)
+                    design = finish(best)
                 except (StressInfeasibleError, StressSolverError):
-                    done = None
-                if done is not None and enough(done):
+                    design = None
+                checked = (best[0], design)
+                if design is not None and enough(design):
                     break
-                done = None
             omega = stress_matrix(formation.n, formation.edges, best[0].weights)
             gamma = np.diag(omega)[fol]
             if np.any(gamma <= 0):
@@ -312,7 +313,9 @@ def design_problem(formation: Formation, pb: StressProblem, *, method: str = "au
                     best = (s2, nxt)
                 break
             best = (s2, nxt)
-    return done if done is not None else finish(best)
+    if checked is not None and checked[0] is best[0] and checked[1] is not None:
+        return checked[1]  # verified already
+    return finish(best)
 
 
 def warm_start(pb: StressProblem, weights: np.ndarray) -> np.ndarray | None:
