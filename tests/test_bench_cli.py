@@ -193,8 +193,19 @@ def _interrupted_bench(tmp_path, sig, workers: str, *extra: str):
     os.killpg(proc.pid, getattr(_signal, sig))
     _, err = proc.communicate(timeout=30)
     dt = time.time() - t0
-    ps = subprocess.run(["ps", "-o", "stat=", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
-    return proc.returncode, dt, lines, err, [s for s in ps if not s.startswith("Z")], out
+
+    def still_running() -> list[str]:
+        ps = subprocess.run(["ps", "-o", "stat=", "-g", str(proc.pid)], capture_output=True, text=True).stdout
+        return [s for s in ps.split() if not s.startswith("Z")]
+
+    # multiprocessing's helper processes (resource tracker, forkserver) end when they see the bench
+    # gone, a moment after it; under load that moment is visible. Whatever still runs 2 s after the
+    # signal (the interrupt's promise) is a process left behind.
+    running = still_running()
+    while running and time.time() - t0 < 2.0:
+        time.sleep(0.05)
+        running = still_running()
+    return proc.returncode, dt, lines, err, running, out
 
 
 def _runs_in(db) -> int:
