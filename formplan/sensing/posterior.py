@@ -20,23 +20,23 @@ information and is skipped: it is never read as zero counts.
 
 The filter
 ----------
-``N`` weighted particles drawn from the prior (position uniform over ``bounds``, strength
-log-uniform over ``strength_bounds``, background uniform over ``background_bounds``). Each
-:meth:`SourcePosterior.update` adds every valid reading's log-likelihood to the log-weights (all
-robots x particles in one array, shielding chords included). When the effective sample size
-``1 / sum w²`` falls below ``resample_threshold N`` the particles are resampled systematically (one
-uniform draw of the seeded :class:`numpy.random.Generator`) and regularised: each coordinate of
-``theta`` is jittered by a Gaussian of ``jitter h sigma``, ``sigma`` the posterior's standard deviation
-of that coordinate and ``h = (4 / ((d + 2) N))^(1 / (d + 4))``, ``d = 4``, the Gaussian kernel's
-optimal bandwidth (Silverman; Musso, Oudjane & Le Gland, "Improving regularised particle filters",
-2001), then clipped into the prior's support. A reading so informative that a single Bayes step would
-leave fewer than ``resample_threshold N`` effective particles (early on, a prior of 100 m x 100 m
-against a robot next to the source) is applied in stages, progressive correction: the likelihood
-raised to the largest power ``e`` that keeps the ESS at the threshold (bisection), resample and jitter,
-then the rest of the power, at most ``max_stages`` times. The stages' powers sum to 1, so the target is
-Bayes' rule; what changes is that the jitter gets to move particles towards the peak before the weights
-collapse onto one particle. This is the filter of Ristic et al. (2017, *Sensors*
-17:918) for one source, without their Rényi-divergence search.
+``N`` weighted particles drawn from the prior (position uniform over ``bounds``, strength log-uniform
+over ``strength_bounds``, background uniform over ``background_bounds``). Each
+:meth:`SourcePosterior.update` adds every valid reading's log-likelihood to the log-weights (all robots x
+particles in one array, shielding chords included). When the effective sample size ``1 / sum w²`` falls
+below ``resample_threshold N`` the particles are resampled systematically (one uniform draw of the seeded
+:class:`numpy.random.Generator`) and regularised: each coordinate of ``theta`` is jittered by a Gaussian
+of ``jitter h sigma`` (at least ``min_jitter``), ``sigma`` the posterior's standard deviation of that
+coordinate and ``h = (4 / ((d + 2) N))^(1 / (d + 4))``, ``d = 4``, the Gaussian kernel's optimal
+bandwidth (Silverman; Musso, Oudjane & Le Gland, "Improving regularised particle filters", 2001), then
+clipped into the prior's support. A reading so informative that a single Bayes step would leave fewer
+than ``resample_threshold N`` effective particles (early on, a prior of 100 m x 100 m against a robot
+next to the source) is applied in stages, progressive correction: the likelihood raised to the largest
+power ``e`` that keeps the ESS at the threshold (bisection), resample and jitter, then the rest of the
+power, at most ``max_stages`` times. The stages' powers sum to 1, so the target is Bayes' rule; what
+changes is that the jitter gets to move particles towards the peak before the weights collapse onto one
+particle. This is the filter of Ristic et al. (2017, *Sensors* 17:918) for one source, without their
+Rényi-divergence search.
 
 The 95 % credible region
 ------------------------
@@ -104,6 +104,10 @@ class PosteriorSettings:
         Seed of the filter's :class:`numpy.random.Generator` (prior draw, resampling, jitter).
     max_stages:
         Most tempering stages per update, at least 1 (1: plain Bayes' rule, no tempering).
+    min_jitter:
+        ``(4,)`` smallest standard deviation of the regularisation jitter per coordinate ``(x [m], y [m],
+        log S, B [counts/s])``, ``>= 0`` (default zeros). Without a floor a cloud that has collapsed onto
+        one point (``sigma = 0``) can never move again, even when later readings contradict it.
     """
 
     bounds: np.ndarray
@@ -114,8 +118,13 @@ class PosteriorSettings:
     jitter: float = 1.0
     seed: int | None = 0
     max_stages: int = 30
+    min_jitter: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        mj = np.asarray(self.min_jitter, float)
+        if mj.shape != (_DIM,) or not np.all(np.isfinite(mj)) or np.any(mj < 0):
+            raise RadiationError(f"min_jitter: expected 4 finite values >= 0, got {self.min_jitter!r}")
+        object.__setattr__(self, "min_jitter", tuple(float(v) for v in mj))
         b = np.asarray(self.bounds, float)
         if b.shape != (2, 2) or not np.all(np.isfinite(b)) or not np.all(b[:, 1] > b[:, 0]):
             raise RadiationError(f"bounds: expected finite [[xmin, xmax], [ymin, ymax]], got {self.bounds!r}")
@@ -209,17 +218,28 @@ class SourcePosterior:
         self.n_resamples = 0
 
     # ------------------------------------------------------------------ model
-    def expected_counts(self, positions: np.ndarray, dt: float) -> np.ndarray:
+    def expected_counts(self, positions: np.ndarray, dt: float, particles: np.ndarray | None = None) -> np.ndarray:
         """``(n, N)`` expected counts ``lambda dt`` of ``n`` detectors at ``positions`` ``(n, 2)`` [m]
-        counting ``dt`` [s], under every particle."""
+        counting ``dt`` [s], under every particle (or under ``particles`` ``(N, 4)``, rows like
+        :attr:`particles`)."""
         f = self.field
-        q = self.particles[:, :2]
+        theta = self.particles if particles is None else np.asarray(particles, float)
+        q = theta[:, :2]
         p = np.asarray(positions, float).reshape(-1, 2)
         diff = p[:, None, :] - q[None, :, :]
         g = f.geometry(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff)))
         if f.shielding is not None and f.shielding.active:
             g = g * f.shielding.transmission_pairs(p, q)
-        return (np.exp(self.particles[:, 2]) * g + self.particles[:, 3]) * dt
+        return (np.exp(theta[:, 2]) * g + theta[:, 3]) * dt
+
+    def draw(self, k: int) -> np.ndarray:
+        """``(k, 4)`` particles drawn from the posterior (systematic, with the filter's generator), for
+        predictions that need equally weighted samples."""
+        w = self.weights
+        cdf = np.cumsum(w)
+        cdf[-1] = 1.0
+        idx = np.searchsorted(cdf, (self.rng.random() + np.arange(int(k))) / int(k), side="right")
+        return self.particles[np.minimum(idx, len(w) - 1)]
 
     def update(self, positions: np.ndarray, counts: np.ndarray, dt: float, valid: np.ndarray | None = None,
                saturated: np.ndarray | None = None) -> bool:
@@ -330,7 +350,7 @@ class SourcePosterior:
         x = self.particles[np.minimum(idx, n - 1)]
         h = self.settings.jitter * (4.0 / ((_DIM + 2) * n)) ** (1.0 / (_DIM + 4))
         if h > 0:
-            x = x + self.rng.standard_normal((n, _DIM)) * (h * sigma)
+            x = x + self.rng.standard_normal((n, _DIM)) * np.maximum(h * sigma, self.settings.min_jitter)
             np.clip(x, self._lo, self._hi, out=x)
         self.particles = x
         self.log_weights = np.full(n, -math.log(n))
