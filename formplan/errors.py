@@ -46,3 +46,7 @@ class FaultError(FormplanError, ValueError):
 
 class RadiationError(FormplanError, ValueError):
     """Radiation settings or detector readings that cannot be used (negative, non-finite, out of range)."""
+
+
+class SearchError(FormplanError, ValueError):
+    """Search-mission settings that cannot be used (scenario key ``search``)."""

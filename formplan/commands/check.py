@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, check_poses=False)
-    problems = {w: sc.describe_pose(w) for w in ("start", "goal")}
+    problems = {w: sc.describe_pose(w) for w in sc.mission.poses}
     f = sc.formation
     (x0, x1), (y0, y1) = sc.bounds
     kinds: dict[str, int] = {}
@@ -39,8 +39,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"mission    mode {sc.mission.mode}, scale range {list(sc.mission.scale_range)}")
     shield = sc.radiation.shielding
     if shield is not None:
-        print(f"shielding  default {shield.default}, {len(shield.obstacles)} obstacle(s) named; {SHIELDING_NOTE}")
-    for which in ("start", "goal"):
+        note = "the search's posterior models it" if sc.mission.mode == "search" else SHIELDING_NOTE
+        print(f"shielding  default {shield.default}, {len(shield.obstacles)} obstacle(s) named; {note}")
+    if sc.mission.mode == "search":
+        s = sc.search
+        region = "the whole map" if s.region is None else f"a {len(s.region)}-point polygon"
+        print(f"search     {s.strategy} over {region}; stop at a {s.level:.0%} radius <= {s.stop_radius:g} m, "
+              f"budgets {s.time_budget:g} s and {s.dose_budget:g} µSv per robot")
+    for which in sc.mission.poses:
         pose = sc.pose(which)
         state = "valid" if problems[which] is None else f"INVALID: {problems[which]}"
         print(f"{which:<10} {np.array2string(pose, precision=3)}  {state}, "

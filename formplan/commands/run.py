@@ -27,7 +27,8 @@ from formplan.scenario import load_scenario
 
 OUTPUTS = ("summary.json", "path.png", "trajectory.png", "tracking_error.png", "velocity_x.png", "velocity_y.png",
            "dose.png", "source_estimate.png", "animation.gif", "animation.mp4", "speed_limit_comparison.png",
-           "faults.png")
+           "faults.png", "search_posterior.png", "search_track.png", "search_uncertainty.png", "search_dose.png",
+           "search_animation.gif")
 
 
 def register(subparsers) -> None:
@@ -105,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
         plan_kwargs["planner"] = check_planner_name(args.planner)
     if args.plan_time is not None:
         plan_kwargs["time_limit"] = args.plan_time
+    if sc.mission.mode == "search":
+        return _search(args, sc, out, plan_kwargs, t_start)
     with staged_output(out, OUTPUTS, args.force) as stage:  # refused or unwritable: before any planning
         bar = _Progress(not args.quiet and sys.stderr.isatty())
         try:
@@ -152,5 +155,34 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out}/ in {mission.timings.get('total', 0.0):.1f} s")
     if mission.failure:
         print(f"formplan run: mission failed: {mission.failure}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _search(args: argparse.Namespace, sc, out: Path, plan_kwargs: dict, t_start: float) -> int:
+    """``mission.mode: search``: look for the source, surround it, write the search's report."""
+    from formplan.report.search import write_search_report
+    from formplan.search import run_search
+
+    plan_kwargs.pop("check_reachable", None)   # every leg's target is a reachable centre already
+    with staged_output(out, OUTPUTS, args.force) as stage:
+        bar = _Progress(not args.quiet and sys.stderr.isatty())
+        try:
+            result = run_search(sc, seed=args.seed, progress=bar, plan_kwargs=plan_kwargs)
+        finally:
+            bar.close()
+        write_search_report(result, stage, animation=not args.no_animation, t_start=t_start)
+    e = result.estimate
+    when = (f"located at {result.time_to_localise:.1f} s" if result.localised else "NOT located")
+    err = "" if e["error_m"] is None else f", error {e['error_m']:.2f} m"
+    print(f"{sc.name}: source {when} ({result.strategy}); estimate ({e['x']:.2f}, {e['y']:.2f}), "
+          f"strength {e['strength']:.3g} Bq, {e['level']:.0%} radius {e['radius_m']:.2f} m{err}")
+    dose = result.dose[-1] if len(result.dose) else [0.0]
+    print(f"drove {result.distance:.0f} m in {result.duration:.0f} s over {len(result.legs)} legs; "
+          f"largest dose {max(dose):.3g} of {result.dose_budget:g} µSv; "
+          f"min clearance {result.min_clearance:.3f} m")
+    print(f"wrote {out}/ in {result.timings.get('total', 0.0):.1f} s")
+    if result.failure:
+        print(f"formplan run: search failed: {result.failure}", file=sys.stderr)
         return 1
     return 0

@@ -8,7 +8,7 @@
 from formplan.scenario.loader import (Scenario, builtin_names, builtin_path, load_formation, load_scenario, read_yaml,
                                       resolve, scenario_from_dict)
 from formplan.scenario.spec import (ControlSpec, FaultsSpec, FormationSpec, MapSpec, MissionSpec, MPCSpec, PlannerSpec,
-                                    PoseSpec, RadiationSpec, RobotLossSpec, ScenarioSpec, SourceSpec)
+                                    PoseSpec, RadiationSpec, RobotLossSpec, ScenarioSpec, SearchSpec, SourceSpec)
 
 __all__ = [
     "ControlSpec",
@@ -23,6 +23,7 @@ __all__ = [
     "RobotLossSpec",
     "Scenario",
     "ScenarioSpec",
+    "SearchSpec",
     "SourceSpec",
     "builtin_names",
     "builtin_path",

@@ -30,7 +30,7 @@ from formplan.scenario._yaml import YAMLDocumentError, load_yaml
 from formplan.scenario.maps import load_movingai_map, load_ros_map
 from formplan.scenario.spec import (MAX_MAP_RADII, MAX_OBSTACLES, BoxSpec, CircleSpec, ControlSpec, FaultsSpec,
                                     FormationSpec, MapSpec, MissionSpec, PlannerSpec, PoseSpec, RadiationSpec,
-                                    ScenarioSpec, describe_validation_error, safe_name)
+                                    ScenarioSpec, SearchSpec, describe_validation_error, safe_name)
 from formplan.sensing.radiation import field_from_spec
 
 
@@ -83,6 +83,10 @@ class Scenario:
         return self.spec.faults
 
     @property
+    def search(self) -> SearchSpec:
+        return self.spec.search
+
+    @property
     def map(self) -> MapSpec:
         return self.spec.map
 
@@ -101,6 +105,9 @@ class Scenario:
     def pose(self, which: Literal["start", "goal"]) -> np.ndarray:
         """The start or goal as a planning state ``(pose_dim,)``."""
         p: PoseSpec = getattr(self.mission, which)
+        if p is None:
+            raise ScenarioError("a search mission has no goal pose (`formplan run` searches for the source; "
+                                "planning and benchmarking need a goal: use mode: formation)", f"mission.{which}")
         if self.pose_dim == 2:
             return np.array(p.position, float)
         v = [*p.position, p.heading, p.scale]
@@ -388,7 +395,7 @@ def _check_mission(sc: Scenario, check_poses: bool) -> None:
                             f"radius of at least {extent / MAX_MAP_RADII:.3g} m or a smaller map",
                             "formation.robot_radius")
     _check_counts(sc)
-    for which in ("start", "goal"):
+    for which in m.poses:
         p: PoseSpec = getattr(m, which)
         if not sc.world.inside_bounds(np.array(p.position))[0]:
             raise ScenarioError(f"position {list(p.position)} is outside the map {sc.bounds.tolist()}",
@@ -417,6 +424,8 @@ def _check_mission(sc: Scenario, check_poses: bool) -> None:
                 raise ScenarioError(f"robot {i} starts inside obstacle '{sc.obstacle_names[int(near.obstacle[i])]}'",
                                     f"formation.initial_positions[{i}]")
     n = sc.formation.n
+    if m.mode == "search":
+        _check_search(sc)
     for k, loss in enumerate(sc.spec.faults.robot_loss):
         if loss.robot >= n:
             raise ScenarioError(f"robot {loss.robot} out of range for {n} robots", f"faults.robot_loss[{k}].robot")
@@ -424,6 +433,21 @@ def _check_mission(sc: Scenario, check_poses: bool) -> None:
         if not sc.world.inside_bounds(np.array(s.position))[0]:
             raise ScenarioError(f"source at {list(s.position)} is outside the map", f"radiation.sources[{k}].position")
     field_from_spec(sc.radiation, sc.world, sc.obstacle_names)  # what the run builds: no source buried deep
+
+
+def _check_search(sc: Scenario) -> None:
+    """A search's region lies on the map, and its start leaves the faults it cannot model out."""
+    s = sc.search
+    if s.region is not None:
+        pts = np.asarray(s.region, float)
+        inside = sc.world.inside_bounds(pts)
+        if not np.all(inside):
+            i = int(np.flatnonzero(~inside)[0])
+            raise ScenarioError(f"point {pts[i].tolist()} is outside the map {sc.bounds.tolist()}",
+                                f"search.region[{i}]")
+    if sc.spec.faults.robot_loss:
+        raise ScenarioError("a search mission does not model robot losses (the search drives the formation on its "
+                            "planned reference); remove faults.robot_loss or use mode: formation", "faults.robot_loss")
 
 
 def _check_counts(sc: Scenario) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo,
                       field_validator, model_validator)
 
-from formplan.errors import FaultError, SimulationError
+from formplan.errors import FaultError, SearchError, SimulationError
 from formplan.geometry.world import MAX_COORDINATE
 from formplan.sensing.radiation import MAX_STRENGTH
 from ompl_planners.apfrrtstar.settings import APFRRTstarSettings
@@ -335,10 +335,12 @@ class MissionSpec(_Section):
     Parameters
     ----------
     start, goal:
-        The formation's start and goal poses.
+        The formation's start and goal poses (a search has no goal: leave it out).
     mode:
         ``formation`` plans the formation's pose (x, y, heading, scale[, scale_y]); ``point`` plans one
-        disc robot of ``formation.robot_radius`` on R² (the paper's Table 1).
+        disc robot of ``formation.robot_radius`` on R² (the paper's Table 1); ``search`` looks for a
+        source nobody has located, from ``start``, with the settings of the scenario's ``search``
+        section (:class:`SearchSpec`), and has no ``goal``.
     goal_tolerance:
         Distance to the goal counted as reached [m] (the planner measures it in the pose space's
         metric, the simulation from the formation's centroid).
@@ -357,8 +359,8 @@ class MissionSpec(_Section):
     """
 
     start: PoseSpec
-    goal: PoseSpec
-    mode: Literal["formation", "point"] = "formation"
+    goal: PoseSpec | None = None
+    mode: Literal["formation", "point", "search"] = "formation"
     goal_tolerance: Length = 1.0
     heading_range: tuple[Angle, Angle] = (-math.pi, math.pi)
     scale_range: tuple[Positive, Positive] = (0.4, 1.2)
@@ -378,13 +380,24 @@ class MissionSpec(_Section):
 
     @model_validator(mode="after")
     def _headings_in_range(self) -> MissionSpec:
+        if self.mode == "search" and self.goal is not None:
+            raise _KeyError("goal", "a search mission has no goal (where the source is, is what it finds): "
+                            "remove the key, or use mode: formation")
+        if self.mode != "search" and self.goal is None:
+            raise _KeyError("goal", "required key is missing")
         lo, hi = self.heading_range
-        for which in ("start", "goal"):
+        for which in self.poses:
             h = getattr(self, which).heading
             if not lo <= h <= hi:
                 raise _KeyError(f"{which}.heading", f"{h:g} is outside heading_range [{lo:g}, {hi:g}] "
                                 "(headings are in radians)")
         return self
+
+
+    @property
+    def poses(self) -> tuple[str, ...]:
+        """The poses the mission names: ``("start", "goal")``, or ``("start",)`` for a search."""
+        return ("start",) if self.goal is None else ("start", "goal")
 
 
 class PlannerSpec(_Section):
@@ -724,6 +737,71 @@ def safe_name(text: str) -> str:
     return name or "scenario"
 
 
+#: A source strength [Bq].
+Strength = Annotated[float, Field(gt=0, le=MAX_STRENGTH, allow_inf_nan=False), _NoBool]
+
+
+class SearchSpec(_Settings):
+    """How a search mission looks for a source (scenario key ``search``; used when ``mission.mode`` is
+    ``search``). :class:`formplan.search.SearchSettings` is this class."""
+
+    _key: ClassVar[str] = "search"
+    _error: ClassVar[type[Exception]] = SearchError
+
+    strategy: Literal["information", "lawnmower"] = "information"
+    """``information``: each leg goes to the reachable formation pose of most expected information per
+    second of driving; ``lawnmower``: a boustrophedon sweep of the region (the baseline)."""
+    region: list[Point] | None = Field(default=None, min_length=3, max_length=MAX_POLYGON_POINTS)
+    """The search region, a polygon ``[[x, y], ...]`` [m] (either orientation; default: the whole map).
+    The source is looked for inside it, and the search's targets lie in it."""
+    level: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False), _NoBool] = 0.95
+    """Probability of the credible region the stopping rule and the report use [-]."""
+    stop_radius: Length = 1.0
+    """Stopping rule: the source counts as located when the credible disc's radius is at most this [m]."""
+    time_budget: Duration = 1800.0
+    """Longest search [s] (driving time, the final approach included)."""
+    dose_budget: Positive = 100.0
+    """Largest cumulative dose of any robot [µSv]; the search stops before a robot would exceed it."""
+    sensing_interval: Duration = 1.0
+    """Counting time of one reading of every robot, and the estimator's update period [s]."""
+    replan_interval: Duration = 30.0
+    """Longest drive [s] on a leg before the next target is chosen (``information`` only)."""
+    candidates: Count(1, 10_000) = 48
+    """Formation poses scored for each leg (``information``)."""
+    lane_spacing: Length | None = None
+    """Distance between two lawnmower lanes [m] (default: the formation's width at ``scale`` plus
+    twice ``mission.clearance``, at least 10 m)."""
+    scale: Positive = 1.0
+    """Scale of the formation while it searches [-], clipped to ``mission.scale_range``; a pose where the
+    formation does not fit at this scale uses the largest scale that fits."""
+    standoff: NonNegativeLength = 2.0
+    """Closest distance [m] of any robot to the estimated source when the formation surrounds it at the end."""
+    particles: Count(10, 1_000_000) = 2000
+    """Particles of the source posterior (:class:`~formplan.sensing.SourcePosterior`)."""
+    strength_bounds: tuple[Strength, Strength] = (1.0e8, 1.0e11)
+    """The prior's strength range ``[low, high]`` [Bq] (log-uniform). Its low end is the weakest source
+    the search must find, and it sets how close the formation must pass a place to rule it out: readings
+    of background only rule out a 1e8 Bq source within about 10 m, a 1e6 Bq one only within 1 m."""
+    background_bounds: tuple[NonNegative, Positive] = (0.0, 5.0)
+    """The prior's background range ``[low, high]`` [counts/s] (uniform)."""
+    seed: Seed = 0
+    """Seed of the posterior's particles and of the candidate poses."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SearchSpec:
+        for key in ("strength_bounds", "background_bounds"):
+            lo, hi = getattr(self, key)
+            if not hi > lo:
+                raise _KeyError(key, f"expected [low, high] with low < high, got {[lo, hi]}")
+        if self.region is not None:
+            pts = np.asarray(self.region, float)
+            x, y = pts[:, 0], pts[:, 1]
+            area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+            if not area > 0:
+                raise _KeyError("region", "the polygon has no area (its points are collinear or repeated)")
+        return self
+
+
 class ScenarioSpec(_Section):
     """A whole scenario file.
 
@@ -737,9 +815,9 @@ class ScenarioSpec(_Section):
         One line of text.
     map, formation, mission:
         The required sections (:class:`MapSpec`, :class:`FormationSpec`, :class:`MissionSpec`).
-    planner, control, radiation, faults:
+    planner, control, radiation, faults, search:
         The optional sections (:class:`PlannerSpec`, :class:`ControlSpec`, :class:`RadiationSpec`,
-        :class:`FaultsSpec`), each with its defaults when left out.
+        :class:`FaultsSpec`, :class:`SearchSpec`), each with its defaults when left out.
     """
 
     name: str | None = None
@@ -751,6 +829,7 @@ class ScenarioSpec(_Section):
     control: ControlSpec = Field(default_factory=ControlSpec)
     radiation: RadiationSpec = Field(default_factory=RadiationSpec)
     faults: FaultsSpec = Field(default_factory=FaultsSpec)
+    search: SearchSpec = Field(default_factory=SearchSpec)
 
     @field_validator("name")
     @classmethod
