@@ -24,14 +24,11 @@ are needed, ``(n_a, E)`` and ``(n_b, E)`` matrix products, and the rest is one b
 ``h_m(a) = h_m(b)`` and is inside or outside that half-plane for all ``t``, with no division.
 Discs use the closed form: the segment's parameter interval within ``r`` of the centre.
 
-For the case that matters, ``n`` detectors against ``N`` candidate sources,
-:meth:`Shielding.optical_depth_pairs` first culls the pairs that cannot cross an obstacle: seen from
-a detector a convex obstacle lies inside a cone (between its extreme vertices; for a disc, between
-the tangents), and a ray outside the cone, or shorter than the obstacle's lower-bound distance, has
-chord 0; so has a ray whose ends' outcodes (Cohen-Sutherland: one bit per edge, set when the point
-is outside that edge's line) share a bit, both ends outside one edge line. The exact chords are
-then computed for the remaining (detector, source, obstacle) triples only, gathered into flat
-arrays: the same arithmetic on a fraction of the pairs, still with no Python loop.
+For the case that matters, ``n`` detectors against ``N`` candidate sources (a filter's particles),
+:meth:`Shielding.optical_depth_pairs` runs the same arithmetic in one compiled loop (numba) over the
+pairs: the edge-line values at every detector and every source are two matrix products, and for each
+pair an obstacle is skipped when its bounding box misses the segment's, and its edge test ends at the
+first edge line with both ends outside it (the Cohen-Sutherland rejection).
 
 Obstacles are closed sets: a segment running along a face has the length of its overlap with the
 face as its chord, and a segment touching a corner or a tangent point has chord 0.
@@ -165,13 +162,16 @@ class Shielding:
             v = np.asarray(obstacles[i].vertices, float)
             verts[j, :len(v)], verts[j, len(v):] = v, v[-1]
         self._verts = verts                                           # (P, M, 2), padding repeats a vertex
+        self._box = (np.c_[verts[..., 0].min(axis=1), verts[..., 0].max(axis=1), verts[..., 1].min(axis=1),
+                           verts[..., 1].max(axis=1)] if len(poly) else np.zeros((0, 4)))   # (P, 4) x0 x1 y0 y1
         self._cent = verts.mean(axis=1) if len(poly) else np.zeros((0, 2))   # inside each convex obstacle
         self._n = normals.reshape(-1, 2).T.copy()                     # (2, P*M), polygon-major
         self._c = offsets.reshape(-1)                                 # (P*M,)
         self._m = m_max
-        self._circ = np.array([[*obstacles[i].center, obstacles[i].radius] for i in circ]).reshape(-1, 3)
-        self._mu_poly = coef[poly]
-        self._mu_circ = coef[circ]
+        self._circ = np.ascontiguousarray(np.array([[*obstacles[i].center, obstacles[i].radius]
+                                                    for i in circ]).reshape(-1, 3))
+        self._mu_poly = np.ascontiguousarray(coef[poly])
+        self._mu_circ = np.ascontiguousarray(coef[circ])
 
     @property
     def active(self) -> bool:
@@ -272,8 +272,9 @@ class Shielding:
     def optical_depth_pairs(self, detectors: np.ndarray, sources: np.ndarray) -> np.ndarray:
         """``(n, N)`` optical depth ``sum_k mu_k L_k`` [-] of the ray from every source to every detector.
 
-        The same numbers as ``optical_depth(sources[None], detectors[:, None])`` (to rounding), with the
-        pairs that cannot cross an obstacle culled first (module docstring).
+        The same numbers as ``optical_depth(sources[None], detectors[:, None])`` (to rounding), computed by
+        a compiled loop over the pairs (module docstring): the edge-line values at both ends come from
+        two matrix products, and a pair skips an obstacle whose bounding box its segment's misses.
 
         Parameters
         ----------
@@ -283,66 +284,77 @@ class Shielding:
             ``(N, 2)`` source positions [m] (the particles of a filter, say).
         """
         p, q = self._check(detectors, sources)
-        p, q = p.reshape(-1, 2), q.reshape(-1, 2)
-        n, nq = len(p), len(q)
-        tau = np.zeros(n * nq)
-        if not self.active or n == 0 or nq == 0:
-            return tau.reshape(n, nq)
-        d = p[:, None, :] - q[None, :, :]                                     # (n, N, 2) source -> detector
-        length = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
-        u = -d / np.where(length > 0, length, 1.0)[..., None]                 # detector -> source, unit
-        if len(self._poly_ids):
-            npoly = len(self._poly_ids)
-            hp = (p @ self._n - self._c).reshape(n, npoly, self._m)           # (n, P, M) at the detectors
-            lb = hp.max(axis=2)                                               # lower bound of the distance
-            axis_ = self._cent[None] - p[:, None, :]                          # (n, P, 2)
-            axis_ /= np.maximum(np.linalg.norm(axis_, axis=2, keepdims=True), 1e-300)
-            rel = self._verts[None] - p[:, None, None, :]                     # (n, P, M, 2)
-            # each vertex's angle from the axis; from outside a convex obstacle they span less than pi
-            ang = np.arctan2(axis_[:, :, None, 0] * rel[..., 1] - axis_[:, :, None, 1] * rel[..., 0],
-                             np.einsum("ipmk,ipk->ipm", rel, axis_))
-            lo, hi = ang.min(axis=2) - 1e-9, ang.max(axis=2) + 1e-9           # (n, P)
-            ca, sa = axis_[..., 0], axis_[..., 1]
-            e1 = np.stack([ca * np.cos(lo) - sa * np.sin(lo), sa * np.cos(lo) + ca * np.sin(lo)], axis=-1)
-            e2 = np.stack([ca * np.cos(hi) - sa * np.sin(hi), sa * np.cos(hi) + ca * np.sin(hi)], axis=-1)
-            # u inside the cone: cross(e1, u) >= 0 and cross(u, e2) >= 0, one product for both
-            side = np.concatenate([np.stack([-e1[..., 1], e1[..., 0]], axis=1),
-                                   np.stack([e2[..., 1], -e2[..., 0]], axis=1)], axis=2)   # (n, 2, 2P)
-            cr = np.matmul(u, side)                                           # (n, N, 2P)
-            inside = (lb <= 0)[:, None, :]                                    # a detector in or on it: every ray
-            hit = (((cr[..., :npoly] >= 0) & (cr[..., npoly:] >= 0)) | inside) & (length[..., None] >= lb[:, None, :])
-            hq = (self._n.T @ q.T - self._c[:, None]).reshape(npoly, self._m, nq)       # (P, M, N) at the sources
-            # outcodes (Cohen-Sutherland): both ends outside one edge line, no chord; one bit per edge
-            code_q = np.packbits(hq.transpose(2, 0, 1) > 0.0, axis=2, bitorder="little")   # (N, P, B)
-            code_p = np.packbits(hp > 0.0, axis=2, bitorder="little")                     # (n, P, B)
-            hit &= ~np.any(code_q[None] & code_p[:, None], axis=3)
-            h = np.flatnonzero(hit)             # ((i N + j) P + k): much faster than a 3-D nonzero
-            if len(h):
-                flat, kk = np.divmod(h, npoly)                                # flat = i N + j
-                ii, jj = np.divmod(flat, nq)
-                # edges first, so that the gathers take whole rows and the reductions run over rows
-                hq = hq.transpose(1, 2, 0).reshape(self._m, nq * npoly)                 # (M, N*P)
-                hpt = hp.transpose(2, 0, 1).reshape(self._m, n * npoly)                 # (M, n*P)
-                f = self._fraction_poly(np.take(hq, jj * npoly + kk, axis=1), np.take(hpt, ii * npoly + kk, axis=1))
-                tau += np.bincount(flat, weights=f * self._mu_poly[kk] * length.reshape(-1)[flat], minlength=n * nq)
-        if len(self._circ_ids):
-            cvec = self._circ[None, :, :2] - p[:, None, :]                    # (n, C, 2)
-            dist = np.linalg.norm(cvec, axis=2)
-            r = self._circ[:, 2]
-            axis_ = cvec / np.maximum(dist, 1e-300)[..., None]
-            sin_a = r / np.maximum(dist, 1e-300)
-            cos_a = np.where(dist > r, np.sqrt(np.clip(1.0 - sin_a * sin_a, 0.0, None)), -2.0) - 1e-9
-            lb = dist - r
-            hit = (np.matmul(u, axis_.transpose(0, 2, 1)) >= cos_a[:, None, :]) & (length[..., None] >= lb[:, None, :])
-            h = np.flatnonzero(hit)
-            if len(h):
-                flat, kk = np.divmod(h, len(r))
-                jj = flat % nq
-                f = self._fraction_disc(self._circ[kk, :2] - q[jj], d.reshape(-1, 2)[flat], r[kk])
-                tau += np.bincount(flat, weights=f * self._mu_circ[kk] * length.reshape(-1)[flat], minlength=n * nq)
-        return tau.reshape(n, nq)
+        p, q = np.ascontiguousarray(p.reshape(-1, 2)), np.ascontiguousarray(q.reshape(-1, 2))
+        out = np.zeros((len(p), len(q)))
+        if not self.active or not len(p) or not len(q):
+            return out
+        hp = np.ascontiguousarray(p @ self._n - self._c)          # (n, P*M) edge-line values at the detectors
+        hq = np.ascontiguousarray(q @ self._n - self._c)          # (N, P*M) at the sources
+        _pairs_kernel()(p, q, hp, hq, self._m, self._box, self._mu_poly, self._circ, self._mu_circ, out)
+        return out
 
     def transmission_pairs(self, detectors: np.ndarray, sources: np.ndarray) -> np.ndarray:
         """``(n, N)`` transmission ``exp(-sum_k mu_k L_k)`` from every source ``(N, 2)`` [m] to every
         detector ``(n, 2)`` [m] (:meth:`optical_depth_pairs`)."""
         return np.exp(-self.optical_depth_pairs(detectors, sources))
+
+
+_KERNEL = []
+
+
+def _pairs_kernel():
+    """The compiled :func:`_pairs_depth` (numba is imported here, at the first shielded estimate: loading a
+    scenario builds a :class:`Shielding`, and numba's 0.4 s import is no part of ``formplan check``)."""
+    if not _KERNEL:
+        from numba import njit
+
+        _KERNEL.append(njit(cache=True, nogil=True)(_pairs_depth))
+    return _KERNEL[0]
+
+
+def _pairs_depth(p, q, hp, hq, m, box, mu_poly, circ, mu_circ, out):
+    """``out[i, j]`` = optical depth of the segment from source ``q[j]`` to detector ``p[i]``: Cyrus-Beck
+    over each convex obstacle's ``m`` edge lines (``hq``/``hp`` their values at the ends; an edge with
+    both ends outside it ends the test at once), the closed form for the discs ``circ`` ``(C, 3)``."""
+    n, nq, npoly, nc = p.shape[0], q.shape[0], box.shape[0], circ.shape[0]
+    for i in range(n):
+        bx, by = p[i, 0], p[i, 1]
+        for j in range(nq):
+            ax, ay = q[j, 0], q[j, 1]
+            dx, dy = bx - ax, by - ay
+            dd = dx * dx + dy * dy
+            if dd == 0.0:
+                continue
+            length = math.sqrt(dd)
+            x0, x1 = min(ax, bx), max(ax, bx)
+            y0, y1 = min(ay, by), max(ay, by)
+            tau = 0.0
+            for k in range(npoly):
+                if x1 < box[k, 0] or x0 > box[k, 1] or y1 < box[k, 2] or y0 > box[k, 3]:
+                    continue
+                t_lo, t_hi, crosses = 0.0, 1.0, True
+                for e in range(k * m, (k + 1) * m):
+                    ha, hb = hq[j, e], hp[i, e]
+                    if ha > 0.0 and hb > 0.0:
+                        crosses = False
+                        break
+                    den = ha - hb
+                    if den > 0.0:
+                        t_lo = max(t_lo, ha / den)
+                    elif den < 0.0:
+                        t_hi = min(t_hi, ha / den)
+                    elif ha > 0.0:          # parallel to the edge line and outside it
+                        crosses = False
+                        break
+                if crosses and t_hi > t_lo:
+                    tau += mu_poly[k] * (t_hi - t_lo) * length
+            for k in range(nc):
+                rx, ry, r = circ[k, 0] - ax, circ[k, 1] - ay, circ[k, 2]
+                tc = (rx * dx + ry * dy) / dd
+                half2 = (r * r - (rx * rx + ry * ry - tc * tc * dd)) / dd
+                if half2 > 0.0:
+                    half = math.sqrt(half2)
+                    f = min(tc + half, 1.0) - max(tc - half, 0.0)
+                    if f > 0.0:
+                        tau += mu_circ[k] * f * length
+            out[i, j] = tau
