@@ -26,7 +26,7 @@ Discs use the closed form: the segment's parameter interval within ``r`` of the 
 
 For the case that matters, ``n`` detectors against ``N`` candidate sources (a filter's particles),
 :meth:`Shielding.optical_depth_pairs` runs the same arithmetic in one compiled loop (numba) over the
-pairs: the edge-line values at every detector and every source are two matrix products, and for each
+pairs: the edge-line values at every detector and every source are two broadcasts, and for each
 pair an obstacle is skipped when its bounding box misses the segment's, and its edge test ends at the
 first edge line with both ends outside it (the Cohen-Sutherland rejection).
 
@@ -274,7 +274,7 @@ class Shielding:
 
         The same numbers as ``optical_depth(sources[None], detectors[:, None])`` (to rounding), computed by
         a compiled loop over the pairs (module docstring): the edge-line values at both ends come from
-        two matrix products, and a pair skips an obstacle whose bounding box its segment's misses.
+        two broadcasts, and a pair skips an obstacle whose bounding box its segment's misses.
 
         Parameters
         ----------
@@ -288,8 +288,10 @@ class Shielding:
         out = np.zeros((len(p), len(q)))
         if not self.active or not len(p) or not len(q):
             return out
-        hp = np.ascontiguousarray(p @ self._n - self._c)          # (n, P*M) edge-line values at the detectors
-        hq = np.ascontiguousarray(q @ self._n - self._c)          # (N, P*M) at the sources
+        nx, ny = self._n
+        hp = p[:, :1] * nx + p[:, 1:] * ny - self._c              # (n, P*M) edge-line values at the detectors
+        hq = q[:, :1] * nx + q[:, 1:] * ny - self._c              # (N, P*M) at the sources (no BLAS call for a
+        #                                                           product of inner size 2: its threads cost more)
         _pairs_kernel()(p, q, hp, hq, self._m, self._box, self._mu_poly, self._circ, self._mu_circ, out)
         return out
 
