@@ -194,6 +194,27 @@ def test_the_surround_pose_keeps_every_robot_at_the_standoff(hall):
     assert np.min(np.linalg.norm(hall.checker.positions(q) - inside, axis=1)) >= 2.0
 
 
+def test_the_corridor_planner_drives_round_a_costly_place(hall, hall_map):
+    """An extra centre cost (a search's predicted dose) bends the centre's path round a disc where it is high."""
+    from formplan.planning import plan
+    from formplan.search.run import _leg_scenario
+
+    start, goal = np.array([5.0, 22.0, 0.0, 1.0]), np.array([35.0, 22.0, 0.0, 1.0])
+    leg = _leg_scenario(hall, start, goal)
+
+    def hot(points):
+        return 50.0 * (np.linalg.norm(np.atleast_2d(points) - [20.0, 22.0], axis=1) < 4.0)
+
+    plain = plan(leg, stop_at_first=True, centre=hall_map, seed=1, centre_planner="grid")
+    bent = plan(leg, stop_at_first=True, centre=hall_map, seed=1, centre_planner="grid", extra_cost=hot)
+    assert plain.solved and bent.solved
+
+    def closest(path):
+        pts = np.concatenate([np.linspace(a[:2], b[:2], 50) for a, b in zip(path[:-1], path[1:])])
+        return float(np.min(np.linalg.norm(pts - [20.0, 22.0], axis=1)))
+    assert closest(plain.path) < 1.0 and closest(bent.path) >= 3.5
+
+
 # ----------------------------------------------------------------------------------------- whole searches
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["information", "lawnmower"])

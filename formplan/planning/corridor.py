@@ -90,6 +90,9 @@ class CorridorSettings:
         ``"apfrrtstar"``: APF-RRT* in the plane; ``"grid"``: Dijkstra over the centre map's free cells
         under the same cost; ``"auto"``: APF-RRT*, and the grid search when it finds no path in
         ``centre_time``.
+    extra_cost:
+        A further penalty of the centre's cost, ``f(points (k, 2)) -> (k,)`` [-], added to the clearance
+        term (a search's predicted dose rate, say); None: none.
     """
 
     heading_step: float = math.radians(10.0)
@@ -101,6 +104,7 @@ class CorridorSettings:
     fallback: bool = True
     centre_planner: str = "auto"
     slack: float = 0.05
+    extra_cost: Any = None
 
     def __post_init__(self) -> None:
         if self.centre_planner not in ("apfrrtstar", "grid", "auto"):
@@ -117,6 +121,8 @@ class CorridorSettings:
             raise ValueError(f"slack: must be a number >= 0, got {self.slack!r}")
         if not (isinstance(self.max_splits, int) and self.max_splits >= 0):
             raise ValueError(f"max_splits: must be an integer >= 0, got {self.max_splits!r}")
+        if self.extra_cost is not None and not callable(self.extra_cost):
+            raise ValueError(f"extra_cost: must be a function of (k, 2) points or None, got {self.extra_cost!r}")
 
 
 #: The names :func:`plan_corridor` takes as keyword overrides.
@@ -276,15 +282,19 @@ class CentreCost:
         ``d_want`` [m].
     weight:
         ``w`` [-].
+    extra:
+        A further penalty ``f(points (k, 2)) -> (k,)`` [-] added to the clearance term, or None.
     """
 
-    def __init__(self, cmap: CentreMap, want: float, weight: float) -> None:
+    def __init__(self, cmap: CentreMap, want: float, weight: float, extra=None) -> None:
         self.cmap, self.want, self.weight = cmap, max(float(want), 1e-9), float(weight)
+        self.extra = extra
 
     def penalty(self, points: np.ndarray) -> np.ndarray:
-        """``(k,)`` ``w (1 - d / d_want)_+^2`` at ``points`` ``(k, 2)``."""
+        """``(k,)`` ``w (1 - d / d_want)_+^2`` (plus the extra penalty) at ``points`` ``(k, 2)``."""
         d = self.cmap.distance_at(points)
-        return self.weight * np.clip(1.0 - d / self.want, 0.0, 1.0) ** 2
+        pen = self.weight * np.clip(1.0 - d / self.want, 0.0, 1.0) ** 2
+        return pen if self.extra is None else pen + np.asarray(self.extra(np.atleast_2d(points)), float)
 
     def segment(self, a: np.ndarray, b: np.ndarray) -> float:
         """Cost of the straight motion ``a -> b`` (trapezoid rule, samples a cell apart)."""
@@ -879,7 +889,7 @@ def corridor_path(scenario: Scenario, settings: CorridorSettings, time_limit: fl
     r = f.r_centered
     nominal = max(float(m.start.scale), float(m.goal.scale))
     want = float(np.max(np.linalg.norm(r, axis=1))) * nominal + f.robot_radius + float(m.clearance)
-    cost = CentreCost(cmap, min(want, cmap.band), settings.clearance_weight)
+    cost = CentreCost(cmap, min(want, cmap.band), settings.clearance_weight, settings.extra_cost)
     checker = verification_checker(scenario)
     ok = CentreChecker(cmap)
     head, tail = [start], [goal]   # the poses before and after the corridor

@@ -8,12 +8,13 @@ the posterior (:class:`~formplan.sensing.SourcePosterior`) until the stopping ru
 
 from formplan.scenario.spec import SearchSpec as SearchSettings
 from formplan.search.area import SearchArea, points_in_polygon
-from formplan.search.policy import (Candidates, InformationPolicy, LawnmowerPolicy, information_gain,
+from formplan.search.policy import (Candidates, DosePenalty, InformationPolicy, LawnmowerPolicy, information_gain,
                                     lawnmower_waypoints)
 from formplan.search.run import Leg, SearchResult, run_search, surround_pose
 
 __all__ = [
     "Candidates",
+    "DosePenalty",
     "InformationPolicy",
     "LawnmowerPolicy",
     "Leg",

@@ -318,3 +318,53 @@ class LawnmowerPolicy:
 
     def reject(self, target: np.ndarray) -> None:
         """The sweep moves on to the next lane end (nothing to remember)."""
+
+
+class DosePenalty:
+    """The planner's view of the dose: the centre's cost grows where the posterior predicts a high dose rate.
+
+    The posterior-mean dose rate ``r(x)`` [µSv/h] is predicted once per leg on a grid of ``spacing``
+    over the map, from equally weighted posterior samples (shielding included), and interpolated
+    bilinearly. The penalty is ``r(x) D / (3600 v B)``: the fraction of the dose ``B`` [µSv] a robot has
+    left that driving the map's diagonal ``D`` at speed ``v`` through that dose rate would use. It is 1
+    (the motion costs twice its length) where that crossing would use the whole budget.
+
+    Parameters
+    ----------
+    posterior:
+        The :class:`~formplan.sensing.SourcePosterior`.
+    bounds:
+        ``(2, 2)`` the map's bounds [m].
+    dose_per_count:
+        [µSv/h per count/s].
+    speed:
+        Reference speed of the centre [m/s].
+    dose_left:
+        The least dose any robot has left [µSv], positive.
+    samples:
+        ``(M, 4)`` posterior samples.
+    spacing:
+        Grid step [m].
+    """
+
+    def __init__(self, posterior, bounds: np.ndarray, dose_per_count: float, speed: float, dose_left: float,
+                 samples: np.ndarray, spacing: float = 2.0) -> None:
+        (x0, x1), (y0, y1) = np.asarray(bounds, float)
+        self.xs = np.linspace(x0, x1, max(2, int(math.ceil((x1 - x0) / spacing)) + 1))
+        self.ys = np.linspace(y0, y1, max(2, int(math.ceil((y1 - y0) / spacing)) + 1))
+        gx, gy = np.meshgrid(self.xs, self.ys)
+        pts = np.c_[gx.ravel(), gy.ravel()]
+        rate = posterior.expected_counts(pts, 1.0, particles=samples).mean(axis=1) * dose_per_count
+        diag = math.hypot(x1 - x0, y1 - y0)
+        #: ``(ny, nx)`` the penalty at the grid's nodes [-].
+        self.grid = (rate * diag / (3600.0 * speed * max(dose_left, 1e-12))).reshape(gy.shape)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(k,)`` the penalty at ``points`` ``(k, 2)`` [-] (bilinear; the edge values outside the grid)."""
+        p = np.atleast_2d(np.asarray(points, float))
+        fx = np.clip((p[:, 0] - self.xs[0]) / (self.xs[1] - self.xs[0]), 0, len(self.xs) - 1 - 1e-9)
+        fy = np.clip((p[:, 1] - self.ys[0]) / (self.ys[1] - self.ys[0]), 0, len(self.ys) - 1 - 1e-9)
+        j, i = fx.astype(np.int64), fy.astype(np.int64)
+        u, v = fx - j, fy - i
+        g = self.grid
+        return ((1 - v) * ((1 - u) * g[i, j] + u * g[i, j + 1]) + v * ((1 - u) * g[i + 1, j] + u * g[i + 1, j + 1]))

@@ -39,7 +39,8 @@ from formplan.planning import centre_map
 from formplan.planning import plan as plan_scenario
 from formplan.planning.cspace import separation_scale
 from formplan.search.area import SearchArea
-from formplan.search.policy import InformationPolicy, LawnmowerPolicy, lawnmower_waypoints, wrap
+from formplan.search.policy import (GAIN_PARTICLES, DosePenalty, InformationPolicy, LawnmowerPolicy,
+                                    lawnmower_waypoints, wrap)
 from formplan.sensing import Detectors, PosteriorSettings, SourcePosterior, field_from_spec
 
 #: Seconds between two snapshots of the posterior kept for the figures (the last is kept too).
@@ -317,10 +318,17 @@ class _Search:
         return target
 
     def plan(self, target: np.ndarray, purpose: str):
-        """Plan the leg from the current pose to ``target`` with the scenario's planner (map reused)."""
+        """Plan the leg from the current pose to ``target`` with the scenario's planner (map reused); the
+        corridor planner's centre cost includes the predicted dose (:class:`~formplan.search.policy.DosePenalty`)."""
+        s = self.settings
         t0 = time.perf_counter()
         kw = {"stop_at_first": True, "centre": self.cmap, "seed": self.seed + len(self.legs)}
         kw.update(self.plan_kwargs)
+        if kw.get("planner", self.scenario.planner.name) == "corridor":   # its centre cost takes the dose
+            c = self.scenario.control
+            kw["extra_cost"] = DosePenalty(self.posterior, self.scenario.bounds, self.detector.dose_per_count,
+                                           c.reference_speed * c.v_max, s.dose_budget - float(self.dose.max()),
+                                           self.posterior.draw(GAIN_PARTICLES))
         res = plan_scenario(_leg_scenario(self.scenario, self.pose, target), **kw)
         dt = time.perf_counter() - t0
         self.timings["plan"] += dt
