@@ -37,8 +37,11 @@ from scipy.linalg import lapack as _lapack
 
 from formplan.formation.stress.problem import Progress, StressProblem, StressSolution, rank_threshold
 
-#: Fraction of the step to the boundary of the cone taken (primal and dual separately).
-STEP_FRACTION = 0.98
+#: Fraction of the step to the boundary of the cone taken (primal and dual separately):
+#: ``STEP_FRACTION + STEP_FRACTION_GAIN * min(predictor's steps)``, closer to the boundary the better the
+#: predictor did (the rule of SDPT3).
+STEP_FRACTION = 0.9
+STEP_FRACTION_GAIN = 0.09
 
 #: Up to this size every matrix is dense and the step to the boundary of the cone comes from a dense
 #: eigensolver; above, ``dS`` is sparse and the step comes from Lanczos on ``L^{-1} D L^{-T}``.
@@ -58,15 +61,37 @@ STALL_REL_GAP = 1e-4
 class _TraceFree:
     """A basis ``Z'`` of the trace-free equilibrium stresses ``{Z c : tau @ c = 0}`` and its products.
 
-    For a dense orthonormal ``Z`` a Householder reflection of ``tau`` keeps ``Z'`` orthonormal. For a
-    sparse ``Z`` one coefficient (a pivot with a large trace and a short support) is eliminated:
-    ``Z' = Z_o - z_0 rho^T``, kept as the sparse ``Z_o`` and the rank-one term so ``Z'`` stays sparse.
+    For a dense orthonormal ``Z`` a Householder reflection of ``tau`` gives an orthonormal ``Z_h``
+    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by a pivoted QR:
+    ``Z'`` is the identity on the rows ``R`` and ``Y = Z_h[R^c] T`` on the other ``b = m - p``. With the
+    edges ordered ``R^c`` first (:attr:`perm`), the congruence ``Z'^T H Z'`` then costs about half the
+    products of the dense ``Z_h^T H Z_h``. For a sparse ``Z`` one coefficient (a pivot with a large trace
+    and a short support) is eliminated: ``Z' = Z_o - z_0 rho^T``, kept as the sparse ``Z_o`` and the
+    rank-one term so ``Z'`` stays sparse.
+
+    Parameters
+    ----------
+    z:
+        ``(m, d)`` basis of the equilibrium stresses, dense orthonormal or ``scipy.sparse``.
+    tau:
+        ``(d,)`` trace of each basis stress.
+    rows:
+        Dense ``Z``: make ``Z'`` the identity on ``p`` rows (else ``Z' = Z_h``, for problems so small that
+        the pivoted QR costs more than it saves).
+
+    Attributes
+    ----------
+    perm:
+        ``(m,)`` order of the edges every edge-indexed array of the solve uses (dense ``Z``; ``None``
+        for a sparse one, whose edges keep their order).
     """
 
-    def __init__(self, z, tau: np.ndarray) -> None:
+    def __init__(self, z, tau: np.ndarray, rows: bool = True) -> None:
         d = z.shape[1]
         self.d = d
         self.sparse = sp.issparse(z)
+        self.perm = None
+        self.y = None
         if self.sparse:
             zc = sp.csc_array(z)
             big = np.flatnonzero(np.abs(tau) >= 0.5 * np.max(np.abs(tau)))
@@ -77,38 +102,69 @@ class _TraceFree:
             self.zo = zc[:, self.others].tocsc()
             self.zot = self.zo.T.tocsr()
             self.z0 = zc[:, [k0]].toarray().ravel()
+            self.s0 = np.flatnonzero(self.z0)  # the pivot's support
         else:
             v = tau / np.linalg.norm(tau)
             v = v.copy()
             v[0] += np.sign(v[0]) if v[0] != 0 else 1.0
             v /= np.linalg.norm(v)
             self.house = (np.eye(d) - 2.0 * np.outer(v, v))[:, 1:]
-            self.zp = np.ascontiguousarray(z @ self.house)
+            zh = z @ self.house
+            if rows and d > 1:
+                # p well-conditioned rows of Z_h (the pivots of a QR of its transpose) carry the identity
+                piv = sla.qr(zh.T, mode="r", pivoting=True)[1]
+                self.perm = np.concatenate([piv[d - 1:], piv[:d - 1]])
+                zh = zh[self.perm]
+                self.b = len(self.perm) - (d - 1)
+                self.t = np.linalg.inv(zh[self.b:])
+                self.y = np.ascontiguousarray(zh[:self.b] @ self.t)  # (b, p)
+            else:
+                self.b, self.t, self.y = 0, np.eye(d - 1), None
+            self.zh = np.ascontiguousarray(zh)  # orthonormal, in the solve's edge order
         self.p = d - 1
 
     def mv(self, y: np.ndarray) -> np.ndarray:
         """``Z' y`` (m,)."""
         if self.sparse:
             return self.zo @ y - self.z0 * float(self.rho @ y)
-        return self.zp @ y
+        if self.y is None:
+            return self.zh @ y
+        return np.concatenate([self.y @ y, y])
 
     def rmv(self, v: np.ndarray) -> np.ndarray:
         """``Z'^T v`` (p,)."""
         if self.sparse:
             return self.zot @ v - self.rho * float(self.z0 @ v)
-        return self.zp.T @ v
+        if self.y is None:
+            return self.zh.T @ v
+        b = self.b
+        return v[b:] + self.y.T @ v[:b]
+
+    def residual_norm(self, v: np.ndarray) -> float:
+        """``||Z_h^T v||`` (dense ``Z``): the norm in the orthonormal basis ``Z_h`` of the same space."""
+        return float(np.linalg.norm(self.zh.T @ v))
 
     def congruence(self, h: np.ndarray) -> np.ndarray:
         """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m)."""
+        if self.y is not None:
+            b, y = self.b, self.y
+            a = y.T @ h[:b]  # (p, m) = [Y^T H_bb, Y^T H_br]
+            m0 = a[:, :b] @ y
+            m0 += a[:, b:]
+            m0 += a[:, b:].T
+            m0 += h[b:, b:]
+            return m0
         if not self.sparse:
-            return self.zp.T @ (h @ self.zp)
+            return self.zh.T @ (h @ self.zh)
         t = self.zot @ h  # (p, m) = (H Z_o)^T
         m0 = self.zot @ np.ascontiguousarray(t.T)
-        h0 = h @ self.z0
-        u = self.zot @ h0
-        m0 -= np.outer(u, self.rho)
-        m0 -= np.outer(self.rho, u)
-        m0 += float(self.z0 @ h0) * np.outer(self.rho, self.rho)
+        # the rank-two correction from the pivot's support only (H symmetric: H z_0 from its rows there)
+        s0, z0 = self.s0, self.z0[self.s0]
+        u = t[:, s0] @ z0  # Z_o^T H z_0
+        c = float(z0 @ (h[np.ix_(s0, s0)] @ z0))  # z_0^T H z_0
+        v = u - 0.5 * c * self.rho
+        m0 -= np.outer(v, self.rho)
+        m0 -= np.outer(self.rho, v)
         return m0
 
     def coefficients(self, y: np.ndarray) -> np.ndarray:
@@ -118,7 +174,7 @@ class _TraceFree:
             c[self.others] = y
             c[self.k0] = -float(self.rho @ y)
             return c
-        return self.house @ y
+        return self.house @ (self.t @ y if self.y is not None else y)
 
 
 class _StepLength:
@@ -137,11 +193,27 @@ class _StepLength:
         self.v0 = np.random.default_rng(0).normal(size=n)
         self.chol: np.ndarray | None = None
         self.inv: np.ndarray | None = None
+        self.full = {False: True, True: True}  # by fraction < 1: was the last such step a full one?
 
     def factor(self, chol: np.ndarray) -> None:
         """Use the lower Cholesky factor ``chol`` for the following calls."""
         self.chol = chol
         self.inv = None
+
+    def fraction(self, base: np.ndarray, dmat, fraction: float, tol: float = 1e-6) -> float:
+        """``min(1, fraction t)``, ``t`` the largest step with ``base + t D >= 0`` (``base`` the factored matrix).
+
+        While the steps are full (a dual step usually is), the full step is checked by one Cholesky test
+        of ``base + D / fraction``, which is several times cheaper than the eigenvalue.
+        """
+        key = fraction < 1.0
+        if self.full[key] and self.n > SMALL_N:
+            dd = dmat.toarray() if sp.issparse(dmat) else dmat
+            if not _lapack.dpotrf(base + dd / fraction, lower=1)[1]:
+                return 1.0
+        out = min(1.0, fraction * self(dmat, tol))
+        self.full[key] = out >= 1.0
+        return out
 
     def __call__(self, dmat, tol: float = 1e-6) -> float:
         n, chol = self.n, self.chol
@@ -236,11 +308,14 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     """
     pb = problem
     n, z = pb.n, pb.z
-    i, j = pb.i, pb.j
-    m = len(i)
     nk = n - 3
     floor = rank_threshold(n, 1.0)
     tau = pb.tau
+    basis = _TraceFree(z, tau, rows=pb.dim > SMALL_N)
+    p = basis.p
+    # every edge-indexed array below is in the basis' edge order
+    i, j = (pb.i, pb.j) if basis.perm is None else (pb.i[basis.perm], pb.j[basis.perm])
+    m = len(i)
     inc = pb.rows(i, j)  # (m, N): row e is b_e
     big_n = inc.shape[1]
     eye = np.eye(big_n)
@@ -281,15 +356,12 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         """``b_e^T (A B) b_e`` per edge from ``A_rows A`` and ``A_rows B`` (``B`` symmetric)."""
         return np.einsum("ek,ek->e", aa, ab)
 
-    basis = _TraceFree(z, tau)
-    p = basis.p
     c0 = nk * tau / float(tau @ tau) if start is None else np.asarray(start, dtype=float)
     w0 = np.asarray(z @ c0).ravel()
+    if basis.perm is not None:
+        w0 = w0[basis.perm]
     c_mat = omega_dense(w0) + pb.constant
     c_mat = 0.5 * (c_mat + c_mat.T)
-
-    def a_op(y_mat: np.ndarray) -> np.ndarray:  # (tr(F_k Y))_k with F_k = -Omega(z'_k), F_lambda = I
-        return np.concatenate([-basis.rmv(gvec(y_mat)), [float(np.trace(y_mat))]])
 
     def ds_of(dy: np.ndarray):  # -sum_k dy_k F_k
         w = basis.mv(dy[:p])
@@ -307,7 +379,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     if dense:
         lam_c = float(sla.eigh(c_mat, eigvals_only=True, subset_by_index=[0, 0])[0])
     else:
-        lam_c = float(spla.eigsh(c_mat, k=1, which="SA", tol=1e-3, return_eigenvectors=False)[0])
+        lam_c = float(spla.eigsh(c_mat, k=1, which="SA", tol=1e-3, return_eigenvectors=False,
+                                 v0=np.random.default_rng(1).normal(size=big_n))[0])  # reproducible start
     y[p] = lam_c - 1.0
     x = eye / big_n
     s_mat = c_mat - y[p] * eye
@@ -340,9 +413,11 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         lam = float(y[p])
         last_ub, last = lam + gap, (x, y, s_mat)
         gaps.append(gap)
-        ax = a_op(x)
+        gx = gvec(x)
+        ax = np.concatenate([-basis.rmv(gx), [float(np.trace(x))]])
         r_p = b - ax
-        feas = float(np.linalg.norm(r_p))
+        # the residual's norm in an orthonormal basis where Z' has one (the same test whatever the rows)
+        feas = float(np.linalg.norm(r_p)) if basis.y is None else float(np.hypot(basis.residual_norm(gx), r_p[p]))
         if feas <= 1e-8:
             if gap <= max(floor, rel_gap * abs(lam)):
                 status = "optimal"
@@ -380,11 +455,14 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             ap = _bracket_step(x, dx_a)
             ad = _bracket_step(s_mat, ds_a)
         else:
-            ap = min(1.0, step_x(dx_a, 1e-3))
-            ad = min(1.0, step_s(ds_a, 1e-3))
+            ap = step_x.fraction(x, dx_a, 1.0, 1e-3)
+            ad = step_s.fraction(s_mat, ds_a, 1.0, 1e-3)
         mu_aff = (gap + ap * float(np.sum(dx_a * s_mat)) + ad * _inner(x, ds_a)
                   + ap * ad * _inner(dx_a, ds_a)) / big_n
-        sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** 3
+        # Mehrotra's sigma = (mu_aff / mu)^e, with SDPT3's e = max(1, 3 min(steps)^2): less aggressive
+        # centring after a short predictor step
+        sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** max(1.0, 3.0 * min(ap, ad) ** 2)
+        frac = STEP_FRACTION + STEP_FRACTION_GAIN * min(ap, ad)
         # corrector: phi = (sigma mu I - dX_a dS_a) S^{-1}
         r_phi = sigma * mu_c * eye - times(ds_a, dx_a).T
         a_phi = np.concatenate([-basis.rmv(gvec_product(inc_op @ r_phi, inc_si)), [float(np.sum(r_phi * s_inv))]])
@@ -392,8 +470,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         ds = ds_of(dy)
         dx = (r_phi - times(ds, x).T) @ s_inv - x
         dx = 0.5 * (dx + dx.T)
-        ap = min(1.0, STEP_FRACTION * step_x(dx))
-        ad = min(1.0, STEP_FRACTION * step_s(ds))
+        ap = step_x.fraction(x, dx, frac)
+        ad = step_s.fraction(s_mat, ds, frac)
         x = x + ap * dx
         x = 0.5 * (x + x.T)
         y = y + ad * dy
