@@ -1,6 +1,7 @@
 r"""The default back-end: a primal-dual interior-point method written for the stress-design SDP.
 
-HKM search direction with Mehrotra's predictor-corrector, on the LMI of :class:`~.problem.StressProblem`
+HKM search direction with Mehrotra's predictor-corrector (with SDPT3's rules for the centring exponent
+and the step fraction: Toh, Todd and Tutuncu 1999), on the LMI of :class:`~.problem.StressProblem`
 
 .. math::  \max_{c, \lambda} \ \lambda \quad \text{s.t.} \quad
            S = C + \sum_e (Zc)_e \, b_e b_e^T - \lambda I \succeq 0, \qquad \tau^T c = n - 3 .
@@ -15,8 +16,9 @@ Why a solver of its own: the Schur complement ``tr(A_k X A_l S^{-1})`` has struc
 does not see. With the edge vectors it is ``Z'^T ([b_e^T X b_f] o [b_e^T S^{-1} b_f]) Z'`` -- two
 ``m x m`` products with the sparse ``m x N`` matrix of the ``b_e``, a Hadamard product, then ``Z'`` on
 both sides. With the sparse local basis of :mod:`.basis` (a few dozen edges per stress) that last step
-is ``O(m^2)`` instead of the ``O(m^2 d)`` of a dense basis, and the conic solver's ``(n-3)^2 x d``
-coefficient matrix never exists. What remains per iteration is dense ``N x N`` work on ``X`` and ``S``
+is ``O(m^2)`` instead of the ``O(m^2 d)`` of a dense basis; a dense basis is taken as the identity on
+``d - 1`` of its rows (:class:`_TraceFree`), which halves its products. The conic solver's
+``(n-3)^2 x d`` coefficient matrix never exists. What remains per iteration is dense ``N x N`` work on ``X`` and ``S``
 (two Cholesky factors, ``S^{-1}``, two products) and the Cholesky factor of the ``d x d`` Schur
 complement; the steps to the boundary of the cone come from Lanczos above :data:`DENSE_MAX_N`.
 
@@ -144,16 +146,21 @@ class _TraceFree:
         """``||Z_h^T v||`` (dense ``Z``): the norm in the orthonormal basis ``Z_h`` of the same space."""
         return float(np.linalg.norm(self.zh.T @ v))
 
+    def congruence_blocks(self, h_top: np.ndarray, h_rr: np.ndarray) -> np.ndarray:
+        """``Z'^T H Z'`` (p, p) from the rows ``H[:b]`` (b, m) and the block ``H[b:, b:]`` (p, p) of a
+        symmetric ``H`` (dense ``Z`` with rows: ``Z' = [Y; I]``, so ``H[b:, :b]`` is not needed)."""
+        b, y = self.b, self.y
+        a = y.T @ h_top  # (p, m) = [Y^T H_bb, Y^T H_br]
+        m0 = a[:, :b] @ y
+        m0 += a[:, b:]
+        m0 += a[:, b:].T
+        m0 += h_rr
+        return m0
+
     def congruence(self, h: np.ndarray) -> np.ndarray:
         """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m)."""
         if self.y is not None:
-            b, y = self.b, self.y
-            a = y.T @ h[:b]  # (p, m) = [Y^T H_bb, Y^T H_br]
-            m0 = a[:, :b] @ y
-            m0 += a[:, b:]
-            m0 += a[:, b:].T
-            m0 += h[b:, b:]
-            return m0
+            return self.congruence_blocks(h[:self.b], h[self.b:, self.b:])
         if not self.sparse:
             return self.zh.T @ (h @ self.zh)
         t = self.zot @ h  # (p, m) = (H Z_o)^T
@@ -323,6 +330,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     # products with the rows: sparse, but dense where the matrix is so small that the sparse products'
     # fixed cost dominates
     inc_op = inc.toarray() if big_n <= SMALL_N else inc
+    nb = basis.b if basis.y is not None else 0
+    inc_top, inc_rest = inc_op[:nb], inc_op[nb:]  # the edges R^c and R of a dense basis with rows
     # every product b_e[c] b_e[c'] of a row's entries, as (edge, flat index c N + c', value)
     coo = inc.tocoo()
     order = np.argsort(coo.row, kind="stable")
@@ -433,11 +442,21 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             progress(it, lam, gap)
         mu_c = gap / big_n
         inc_x, inc_si = inc_op @ x, inc_op @ s_inv  # (m, N): rows b_e^T X, b_e^T S^{-1}
-        hmat = gather(inc_x)
-        hmat *= gather(inc_si)
         schur = np.empty((p + 1, p + 1))
-        schur[:p, :p] = basis.congruence(hmat)
-        del hmat
+        if basis.y is not None:
+            # H = [b_e^T X b_f] o [b_e^T S^-1 b_f] on the rows R^c and the block R x R only
+            xt, sit = np.ascontiguousarray(inc_x.T), np.ascontiguousarray(inc_si.T)  # (N, m)
+            h_top = inc_top @ xt
+            h_top *= inc_top @ sit
+            h_rr = inc_rest @ np.ascontiguousarray(xt[:, nb:])
+            h_rr *= inc_rest @ np.ascontiguousarray(sit[:, nb:])
+            schur[:p, :p] = basis.congruence_blocks(h_top, h_rr)
+            del h_top, h_rr
+        else:
+            hmat = gather(inc_x)
+            hmat *= gather(inc_si)
+            schur[:p, :p] = basis.congruence(hmat)
+            del hmat
         cross = -basis.rmv(gvec_product(inc_x, inc_si))
         schur[:p, p] = cross
         schur[p, :p] = cross
