@@ -52,6 +52,11 @@ DENSE_MAX_N = 200
 #: Up to this size the rows ``b_e`` are multiplied as a dense matrix.
 SMALL_N = 24
 
+#: With a sparse basis the ``m x m`` Hadamard product ``H`` of the Schur complement is formed this many
+#: columns at a time and multiplied by the basis at once, so it never exists whole (a block stays in
+#: cache; the whole is ``8 m^2`` bytes).
+HADAMARD_BLOCK = 128
+
 #: The iteration stops once the duality gap has shrunk by less than this factor over
 #: :data:`STALL_ITERATIONS` iterations with the relative gap already below :data:`STALL_REL_GAP`:
 #: round-off then dominates the steps.
@@ -158,18 +163,35 @@ class _TraceFree:
         return m0
 
     def congruence(self, h: np.ndarray) -> np.ndarray:
-        """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m)."""
+        """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m) (dense ``Z``; a sparse one takes
+        :meth:`congruence_hadamard`)."""
         if self.y is not None:
             return self.congruence_blocks(h[:self.b], h[self.b:, self.b:])
-        if not self.sparse:
-            return self.zh.T @ (h @ self.zh)
-        t = self.zot @ h  # (p, m) = (H Z_o)^T
-        m0 = self.zot @ np.ascontiguousarray(t.T)
-        # the rank-two correction from the pivot's support only (H symmetric: H z_0 from its rows there)
-        s0, z0 = self.s0, self.z0[self.s0]
-        u = t[:, s0] @ z0  # Z_o^T H z_0
-        c = float(z0 @ (h[np.ix_(s0, s0)] @ z0))  # z_0^T H z_0
-        v = u - 0.5 * c * self.rho
+        return self.zh.T @ (h @ self.zh)
+
+    def congruence_hadamard(self, rows, xt: np.ndarray, sit: np.ndarray) -> np.ndarray:
+        """``Z'^T H Z'`` (p, p) of ``H = (A X A^T) o (A S^{-1} A^T)`` (sparse ``Z``), ``H`` formed by blocks.
+
+        Parameters
+        ----------
+        rows:
+            ``(m, N)`` matrix ``A`` of the rows ``b_e`` (sparse or dense).
+        xt, sit:
+            ``(N, m)`` C-contiguous ``(A X)^T`` and ``(A S^{-1})^T``.
+        """
+        m, s0, z0 = xt.shape[1], self.s0, self.z0[self.s0]
+        w = np.empty((m, self.p))  # H Z_o, a block of rows at a time (H symmetric)
+        for e0 in range(0, m, HADAMARD_BLOCK):
+            e1 = min(m, e0 + HADAMARD_BLOCK)
+            hc = rows @ np.ascontiguousarray(xt[:, e0:e1])  # (m, block) columns of H
+            hc *= rows @ np.ascontiguousarray(sit[:, e0:e1])
+            w[e0:e1] = (self.zot @ hc).T
+        m0 = self.zot @ w  # Z_o^T H Z_o
+        # the rank-two correction, from the columns of H on the pivot's support
+        hc = rows @ np.ascontiguousarray(xt[:, s0])
+        hc *= rows @ np.ascontiguousarray(sit[:, s0])
+        hz0 = hc @ z0  # H z_0
+        v = self.zot @ hz0 - 0.5 * float(z0 @ hz0[s0]) * self.rho
         m0 -= np.outer(v, self.rho)
         m0 -= np.outer(self.rho, v)
         return m0
@@ -192,7 +214,7 @@ class _StepLength:
     and the corrector's steps, which is several times faster than two triangular solves per step)
     and found by LAPACK's ``dsyevr`` for that one eigenvalue. Above, Lanczos on ``L^{-1} D L^{-T}``
     started from the extreme eigenvector of the previous call (the directions of successive
-    iterations are alike).
+    iterations are alike). :meth:`fraction` is the step the iteration takes.
     """
 
     def __init__(self, n: int) -> None:
@@ -208,10 +230,22 @@ class _StepLength:
         self.inv = None
 
     def fraction(self, base: np.ndarray, dmat, fraction: float, tol: float = 1e-6) -> float:
-        """``min(1, fraction t)``, ``t`` the largest step with ``base + t D >= 0`` (``base`` the factored matrix).
+        """The step ``min(1, fraction t)``, ``t`` the largest with ``base + t D >= 0``.
 
-        While the steps are full (a dual step usually is), the full step is checked by one Cholesky test
-        of ``base + D / fraction``, which is several times cheaper than the eigenvalue.
+        While the steps of a kind (predictor, ``fraction = 1``, or corrector) are full -- a dual step
+        usually is -- the full step is checked first by one Cholesky test of ``base + D / fraction``,
+        several times cheaper than the eigenvalue; above :data:`SMALL_N` only, where it pays.
+
+        Parameters
+        ----------
+        base:
+            ``(N, N)`` the matrix whose factor :meth:`factor` was given (``X`` or ``S``).
+        dmat:
+            ``(N, N)`` symmetric direction ``D``, dense or sparse.
+        fraction:
+            Fraction of the step to the boundary taken, in ``(0, 1]``.
+        tol:
+            Relative tolerance of the Lanczos eigenvalue (above :data:`DENSE_MAX_N`).
         """
         key = fraction < 1.0
         if self.full[key] and self.n > SMALL_N:
@@ -452,6 +486,9 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             h_rr *= inc_rest @ np.ascontiguousarray(sit[:, nb:])
             schur[:p, :p] = basis.congruence_blocks(h_top, h_rr)
             del h_top, h_rr
+        elif basis.sparse:
+            schur[:p, :p] = basis.congruence_hadamard(inc_op, np.ascontiguousarray(inc_x.T),
+                                                      np.ascontiguousarray(inc_si.T))
         else:
             hmat = gather(inc_x)
             hmat *= gather(inc_si)
