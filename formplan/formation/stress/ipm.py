@@ -69,7 +69,7 @@ class _TraceFree:
     """A basis ``Z'`` of the trace-free equilibrium stresses ``{Z c : tau @ c = 0}`` and its products.
 
     For a dense orthonormal ``Z`` a Householder reflection of ``tau`` gives an orthonormal ``Z_h``
-    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by a pivoted QR:
+    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by an LU factorisation:
     ``Z'`` is the identity on the rows ``R`` and ``Y = Z_h[R^c] T`` on the other ``b = m - p``. With the
     edges ordered ``R^c`` first (:attr:`perm`), the congruence ``Z'^T H Z'`` then costs about half the
     products of the dense ``Z_h^T H Z_h``. For a sparse ``Z`` one coefficient (a pivot with a large trace
@@ -84,7 +84,7 @@ class _TraceFree:
         ``(d,)`` trace of each basis stress.
     rows:
         Dense ``Z``: make ``Z'`` the identity on ``p`` rows (else ``Z' = Z_h``, for problems so small that
-        the pivoted QR costs more than it saves).
+        the factorisation costs more than it saves).
 
     Attributes
     ----------
@@ -115,18 +115,21 @@ class _TraceFree:
             v = v.copy()
             v[0] += np.sign(v[0]) if v[0] != 0 else 1.0
             v /= np.linalg.norm(v)
-            self.house = (np.eye(d) - 2.0 * np.outer(v, v))[:, 1:]
-            zh = z @ self.house
+            self.v = v  # Z_h = Z (I - 2 v v^T) without its first column, a rank-one update of Z
+            zh = z[:, 1:] - 2.0 * np.outer(z @ v, v[1:])
             if rows and d > 1:
-                # p well-conditioned rows of Z_h (the pivots of a QR of its transpose) carry the identity
-                piv = sla.qr(zh.T, mode="r", pivoting=True)[1]
-                self.perm = np.concatenate([piv[d - 1:], piv[:d - 1]])
-                zh = zh[self.perm]
+                # p rows of Z_h that carry the identity: the pivots of an LU factorisation Z_h = P L U,
+                # so that Y = L_21 L_11^{-1} and T = U^{-1} L_11^{-1}
+                perm, low, up = sla.lu(zh, p_indices=True)
+                self.perm = np.argsort(perm)  # row k of L U is row perm[k] of Z_h
+                self.perm = np.concatenate([self.perm[d - 1:], self.perm[:d - 1]])
                 self.b = len(self.perm) - (d - 1)
-                self.t = np.linalg.inv(zh[self.b:])
-                self.y = np.ascontiguousarray(zh[:self.b] @ self.t)  # (b, p)
+                self.low, self.up = low[:d - 1], up
+                self.y = np.ascontiguousarray(sla.solve_triangular(
+                    self.low, low[d - 1:].T, trans="T", lower=True, unit_diagonal=True).T)  # (b, p)
+                zh = zh[self.perm]
             else:
-                self.b, self.t, self.y = 0, np.eye(d - 1), None
+                self.b = 0
             self.zh = np.ascontiguousarray(zh)  # orthonormal, in the solve's edge order
         self.p = d - 1
 
@@ -203,7 +206,10 @@ class _TraceFree:
             c[self.others] = y
             c[self.k0] = -float(self.rho @ y)
             return c
-        return self.house @ (self.t @ y if self.y is not None else y)
+        if self.y is not None:  # T y
+            y = sla.solve_triangular(self.up, sla.solve_triangular(self.low, y, lower=True, unit_diagonal=True))
+        c = np.concatenate([[0.0], y])
+        return c - 2.0 * self.v * float(self.v[1:] @ y)
 
 
 class _StepLength:
