@@ -144,6 +144,8 @@ def local_basis(r: np.ndarray, i: np.ndarray, j: np.ndarray,
     for e_, v_ in enumerate(later.tolist()):
         back_of[v_].append(e_)
     mark = -np.ones(n, dtype=np.int64)
+    in_patch = np.zeros(n, dtype=bool)  # the current patch's nodes (set membership without sorting)
+    is_back = np.zeros(m, dtype=bool)  # the current robot's own new edges
     rows_out: list[np.ndarray] = []
     vals_out: list[np.ndarray] = []
     missing = 0
@@ -154,15 +156,18 @@ def local_basis(r: np.ndarray, i: np.ndarray, j: np.ndarray,
             continue
         pv = pos[v]
         nodes = np.array([v], dtype=np.int64)
+        in_patch[v] = True
+        is_back[back] = True
         frontier = nodes
         got, best = 0, None
         for hop in range(MAX_HOPS):
             nb = _csr_rows(indptr, dst, frontier)
             nb = np.unique(nb[pos[nb] < pv])
-            fresh = np.setdiff1d(nb, nodes, assume_unique=True)
+            fresh = nb[~in_patch[nb]]
             if len(fresh) == 0 and hop > 0:
                 break  # the patch cannot grow: keep what the last one found
             nodes = np.concatenate([nodes, fresh])
+            in_patch[fresh] = True
             frontier = fresh
             mark[nodes] = np.arange(len(nodes))
             # edges among the patch's nodes (both ends visited no later than v)
@@ -188,12 +193,14 @@ def local_basis(r: np.ndarray, i: np.ndarray, j: np.ndarray,
             null = vt[rank:].T
             if null.shape[1] == 0:
                 continue
-            isnew = np.isin(pe, back)
+            isnew = is_back[pe]
             _, ls, lv = np.linalg.svd(null[isnew], full_matrices=False)
             got = int(np.sum(ls > LEAD_TOL)) if ls.size else 0
             best = (pe, null @ lv[:got].T)
             if got >= want:
                 break
+        in_patch[nodes] = False
+        is_back[back] = False
         if best is not None:
             pe, comb = best
             for c in range(min(comb.shape[1], want)):
