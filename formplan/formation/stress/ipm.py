@@ -1,7 +1,7 @@
 r"""The default back-end: a primal-dual interior-point method written for the stress-design SDP.
 
 HKM search direction with Mehrotra's predictor-corrector (with SDPT3's rules for the centring exponent
-and the step fraction: Toh, Todd and Tutuncu 1999), on the LMI of :class:`~.problem.StressProblem`
+and the corrector's step fraction, Toh, Todd and Tutuncu 1999), on the LMI of :class:`~.problem.StressProblem`
 
 .. math::  \max_{c, \lambda} \ \lambda \quad \text{s.t.} \quad
            S = C + \sum_e (Zc)_e \, b_e b_e^T - \lambda I \succeq 0, \qquad \tau^T c = n - 3 .
@@ -18,9 +18,10 @@ does not see. With the edge vectors it is ``Z'^T ([b_e^T X b_f] o [b_e^T S^{-1} 
 both sides. With the sparse local basis of :mod:`.basis` (a few dozen edges per stress) that last step
 is ``O(m^2)`` instead of the ``O(m^2 d)`` of a dense basis; a dense basis is taken as the identity on
 ``d - 1`` of its rows (:class:`_TraceFree`), which halves its products. The conic solver's
-``(n-3)^2 x d`` coefficient matrix never exists. What remains per iteration is dense ``N x N`` work on ``X`` and ``S``
-(two Cholesky factors, ``S^{-1}``, two products) and the Cholesky factor of the ``d x d`` Schur
-complement; the steps to the boundary of the cone come from Lanczos above :data:`DENSE_MAX_N`.
+``(n-3)^2 x d`` coefficient matrix never exists. What remains per iteration is dense ``N x N`` work
+on ``X`` and ``S`` (two Cholesky factors, ``S^{-1}``, two products) and the Cholesky factor of the
+``d x d`` Schur complement; the steps to the boundary of the cone come from Lanczos above
+:data:`DENSE_MAX_N`.
 
 Why it can certify infeasibility: both the primal (``X = I/N``) and the dual (``lambda`` below
 ``lambda_min``) starts are strictly feasible and stay so, so ``lambda + tr(X S)`` bounds the optimum
@@ -39,9 +40,9 @@ from scipy.linalg import lapack as _lapack
 
 from formplan.formation.stress.problem import Progress, StressProblem, StressSolution, rank_threshold
 
-#: Fraction of the step to the boundary of the cone taken (primal and dual separately):
+#: Fraction of the corrector's step to the boundary of the cone taken (primal and dual separately):
 #: ``STEP_FRACTION + STEP_FRACTION_GAIN * min(predictor's steps)``, closer to the boundary the better the
-#: predictor did (the rule of SDPT3).
+#: predictor did (SDPT3's rule).
 STEP_FRACTION = 0.9
 STEP_FRACTION_GAIN = 0.09
 
@@ -69,8 +70,9 @@ class _TraceFree:
     """A basis ``Z'`` of the trace-free equilibrium stresses ``{Z c : tau @ c = 0}`` and its products.
 
     For a dense orthonormal ``Z`` a Householder reflection of ``tau`` gives an orthonormal ``Z_h``
-    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by an LU factorisation:
-    ``Z'`` is the identity on the rows ``R`` and ``Y = Z_h[R^c] T`` on the other ``b = m - p``. With the
+    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by the partial
+    pivoting of an LU factorisation (which keeps ``T`` well conditioned): ``Z'`` is the identity on the
+    rows ``R`` and ``Y = Z_h[R^c] T`` on the other ``b = m - p``. With the
     edges ordered ``R^c`` first (:attr:`perm`), the congruence ``Z'^T H Z'`` then costs about half the
     products of the dense ``Z_h^T H Z_h``. For a sparse ``Z`` one coefficient (a pivot with a large trace
     and a short support) is eliminated: ``Z' = Z_o - z_0 rho^T``, kept as the sparse ``Z_o`` and the
@@ -521,8 +523,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             ad = step_s.fraction(s_mat, ds_a, 1.0, 1e-3)
         mu_aff = (gap + ap * float(np.sum(dx_a * s_mat)) + ad * _inner(x, ds_a)
                   + ap * ad * _inner(dx_a, ds_a)) / big_n
-        # Mehrotra's sigma = (mu_aff / mu)^e, with SDPT3's e = max(1, 3 min(steps)^2): less aggressive
-        # centring after a short predictor step
+        # Mehrotra's sigma = (mu_aff / mu)^e with SDPT3's e = max(1, 3 min(steps)^2): more centring
+        # after a short predictor step (SDPT3 drops to e = 1 once mu < 1e-6; here e stays)
         sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** max(1.0, 3.0 * min(ap, ad) ** 2)
         frac = STEP_FRACTION + STEP_FRACTION_GAIN * min(ap, ad)
         # corrector: phi = (sigma mu I - dX_a dS_a) S^{-1}
