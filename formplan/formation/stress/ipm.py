@@ -1,6 +1,7 @@
 r"""The default back-end: a primal-dual interior-point method written for the stress-design SDP.
 
-HKM search direction with Mehrotra's predictor-corrector, on the LMI of :class:`~.problem.StressProblem`
+HKM search direction with Mehrotra's predictor-corrector (with SDPT3's rules for the centring exponent
+and the corrector's step fraction, Toh, Todd and Tutuncu 1999), on the LMI of :class:`~.problem.StressProblem`
 
 .. math::  \max_{c, \lambda} \ \lambda \quad \text{s.t.} \quad
            S = C + \sum_e (Zc)_e \, b_e b_e^T - \lambda I \succeq 0, \qquad \tau^T c = n - 3 .
@@ -15,10 +16,12 @@ Why a solver of its own: the Schur complement ``tr(A_k X A_l S^{-1})`` has struc
 does not see. With the edge vectors it is ``Z'^T ([b_e^T X b_f] o [b_e^T S^{-1} b_f]) Z'`` -- two
 ``m x m`` products with the sparse ``m x N`` matrix of the ``b_e``, a Hadamard product, then ``Z'`` on
 both sides. With the sparse local basis of :mod:`.basis` (a few dozen edges per stress) that last step
-is ``O(m^2)`` instead of the ``O(m^2 d)`` of a dense basis, and the conic solver's ``(n-3)^2 x d``
-coefficient matrix never exists. What remains per iteration is dense ``N x N`` work on ``X`` and ``S``
-(two Cholesky factors, ``S^{-1}``, two products) and the Cholesky factor of the ``d x d`` Schur
-complement; the steps to the boundary of the cone come from Lanczos above :data:`DENSE_MAX_N`.
+is ``O(m^2)`` instead of the ``O(m^2 d)`` of a dense basis; a dense basis is taken as the identity on
+``d - 1`` of its rows (:class:`_TraceFree`), which halves its products. The conic solver's
+``(n-3)^2 x d`` coefficient matrix never exists. What remains per iteration is dense ``N x N`` work
+on ``X`` and ``S`` (two Cholesky factors, ``S^{-1}``, two products) and the Cholesky factor of the
+``d x d`` Schur complement; the steps to the boundary of the cone come from Lanczos above
+:data:`DENSE_MAX_N`.
 
 Why it can certify infeasibility: both the primal (``X = I/N``) and the dual (``lambda`` below
 ``lambda_min``) starts are strictly feasible and stay so, so ``lambda + tr(X S)`` bounds the optimum
@@ -37,8 +40,11 @@ from scipy.linalg import lapack as _lapack
 
 from formplan.formation.stress.problem import Progress, StressProblem, StressSolution, rank_threshold
 
-#: Fraction of the step to the boundary of the cone taken (primal and dual separately).
-STEP_FRACTION = 0.98
+#: Fraction of the corrector's step to the boundary of the cone taken (primal and dual separately):
+#: ``STEP_FRACTION + STEP_FRACTION_GAIN * min(predictor's steps)``, closer to the boundary the better the
+#: predictor did (SDPT3's rule).
+STEP_FRACTION = 0.9
+STEP_FRACTION_GAIN = 0.09
 
 #: Up to this size every matrix is dense and the step to the boundary of the cone comes from a dense
 #: eigensolver; above, ``dS`` is sparse and the step comes from Lanczos on ``L^{-1} D L^{-T}``.
@@ -46,6 +52,11 @@ DENSE_MAX_N = 200
 
 #: Up to this size the rows ``b_e`` are multiplied as a dense matrix.
 SMALL_N = 24
+
+#: With a sparse basis the ``m x m`` Hadamard product ``H`` of the Schur complement is formed this many
+#: columns at a time and multiplied by the basis at once, so it never exists whole (a block stays in
+#: cache; the whole is ``8 m^2`` bytes).
+HADAMARD_BLOCK = 128
 
 #: The iteration stops once the duality gap has shrunk by less than this factor over
 #: :data:`STALL_ITERATIONS` iterations with the relative gap already below :data:`STALL_REL_GAP`:
@@ -58,15 +69,38 @@ STALL_REL_GAP = 1e-4
 class _TraceFree:
     """A basis ``Z'`` of the trace-free equilibrium stresses ``{Z c : tau @ c = 0}`` and its products.
 
-    For a dense orthonormal ``Z`` a Householder reflection of ``tau`` keeps ``Z'`` orthonormal. For a
-    sparse ``Z`` one coefficient (a pivot with a large trace and a short support) is eliminated:
-    ``Z' = Z_o - z_0 rho^T``, kept as the sparse ``Z_o`` and the rank-one term so ``Z'`` stays sparse.
+    For a dense orthonormal ``Z`` a Householder reflection of ``tau`` gives an orthonormal ``Z_h``
+    (``m x p``), and ``Z' = Z_h T`` with ``T = Z_h[R]^{-1}`` for ``p`` rows ``R`` picked by the partial
+    pivoting of an LU factorisation (which keeps ``T`` well conditioned): ``Z'`` is the identity on the
+    rows ``R`` and ``Y = Z_h[R^c] T`` on the other ``b = m - p``. With the
+    edges ordered ``R^c`` first (:attr:`perm`), the congruence ``Z'^T H Z'`` then costs about half the
+    products of the dense ``Z_h^T H Z_h``. For a sparse ``Z`` one coefficient (a pivot with a large trace
+    and a short support) is eliminated: ``Z' = Z_o - z_0 rho^T``, kept as the sparse ``Z_o`` and the
+    rank-one term so ``Z'`` stays sparse.
+
+    Parameters
+    ----------
+    z:
+        ``(m, d)`` basis of the equilibrium stresses, dense orthonormal or ``scipy.sparse``.
+    tau:
+        ``(d,)`` trace of each basis stress.
+    rows:
+        Dense ``Z``: make ``Z'`` the identity on ``p`` rows (else ``Z' = Z_h``, for problems so small that
+        the factorisation costs more than it saves).
+
+    Attributes
+    ----------
+    perm:
+        ``(m,)`` order of the edges every edge-indexed array of the solve uses (dense ``Z``; ``None``
+        for a sparse one, whose edges keep their order).
     """
 
-    def __init__(self, z, tau: np.ndarray) -> None:
+    def __init__(self, z, tau: np.ndarray, rows: bool = True) -> None:
         d = z.shape[1]
         self.d = d
         self.sparse = sp.issparse(z)
+        self.perm = None
+        self.y = None
         if self.sparse:
             zc = sp.csc_array(z)
             big = np.flatnonzero(np.abs(tau) >= 0.5 * np.max(np.abs(tau)))
@@ -77,38 +111,94 @@ class _TraceFree:
             self.zo = zc[:, self.others].tocsc()
             self.zot = self.zo.T.tocsr()
             self.z0 = zc[:, [k0]].toarray().ravel()
+            self.s0 = np.flatnonzero(self.z0)  # the pivot's support
         else:
             v = tau / np.linalg.norm(tau)
             v = v.copy()
             v[0] += np.sign(v[0]) if v[0] != 0 else 1.0
             v /= np.linalg.norm(v)
-            self.house = (np.eye(d) - 2.0 * np.outer(v, v))[:, 1:]
-            self.zp = np.ascontiguousarray(z @ self.house)
+            self.v = v  # Z_h = Z (I - 2 v v^T) without its first column, a rank-one update of Z
+            zh = z[:, 1:] - 2.0 * np.outer(z @ v, v[1:])
+            if rows and d > 1:
+                # p rows of Z_h that carry the identity: the pivots of an LU factorisation Z_h = P L U,
+                # so that Y = L_21 L_11^{-1} and T = U^{-1} L_11^{-1}
+                perm, low, up = sla.lu(zh, p_indices=True)
+                self.perm = np.argsort(perm)  # row k of L U is row perm[k] of Z_h
+                self.perm = np.concatenate([self.perm[d - 1:], self.perm[:d - 1]])
+                self.b = len(self.perm) - (d - 1)
+                self.low, self.up = low[:d - 1], up
+                self.y = np.ascontiguousarray(sla.solve_triangular(
+                    self.low, low[d - 1:].T, trans="T", lower=True, unit_diagonal=True).T)  # (b, p)
+                zh = zh[self.perm]
+            else:
+                self.b = 0
+            self.zh = np.ascontiguousarray(zh)  # orthonormal, in the solve's edge order
         self.p = d - 1
 
     def mv(self, y: np.ndarray) -> np.ndarray:
         """``Z' y`` (m,)."""
         if self.sparse:
             return self.zo @ y - self.z0 * float(self.rho @ y)
-        return self.zp @ y
+        if self.y is None:
+            return self.zh @ y
+        return np.concatenate([self.y @ y, y])
 
     def rmv(self, v: np.ndarray) -> np.ndarray:
         """``Z'^T v`` (p,)."""
         if self.sparse:
             return self.zot @ v - self.rho * float(self.z0 @ v)
-        return self.zp.T @ v
+        if self.y is None:
+            return self.zh.T @ v
+        b = self.b
+        return v[b:] + self.y.T @ v[:b]
+
+    def residual_norm(self, v: np.ndarray) -> float:
+        """``||Z_h^T v||`` (dense ``Z``): the norm in the orthonormal basis ``Z_h`` of the same space."""
+        return float(np.linalg.norm(self.zh.T @ v))
+
+    def congruence_blocks(self, h_top: np.ndarray, h_rr: np.ndarray) -> np.ndarray:
+        """``Z'^T H Z'`` (p, p) from the rows ``H[:b]`` (b, m) and the block ``H[b:, b:]`` (p, p) of a
+        symmetric ``H`` (dense ``Z`` with rows: ``Z' = [Y; I]``, so ``H[b:, :b]`` is not needed)."""
+        b, y = self.b, self.y
+        a = y.T @ h_top  # (p, m) = [Y^T H_bb, Y^T H_br]
+        m0 = a[:, :b] @ y
+        m0 += a[:, b:]
+        m0 += a[:, b:].T
+        m0 += h_rr
+        return m0
 
     def congruence(self, h: np.ndarray) -> np.ndarray:
-        """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m)."""
-        if not self.sparse:
-            return self.zp.T @ (h @ self.zp)
-        t = self.zot @ h  # (p, m) = (H Z_o)^T
-        m0 = self.zot @ np.ascontiguousarray(t.T)
-        h0 = h @ self.z0
-        u = self.zot @ h0
-        m0 -= np.outer(u, self.rho)
-        m0 -= np.outer(self.rho, u)
-        m0 += float(self.z0 @ h0) * np.outer(self.rho, self.rho)
+        """``Z'^T H Z'`` (p, p) for a symmetric dense ``H`` (m, m) (dense ``Z``; a sparse one takes
+        :meth:`congruence_hadamard`)."""
+        if self.y is not None:
+            return self.congruence_blocks(h[:self.b], h[self.b:, self.b:])
+        return self.zh.T @ (h @ self.zh)
+
+    def congruence_hadamard(self, rows, xt: np.ndarray, sit: np.ndarray) -> np.ndarray:
+        """``Z'^T H Z'`` (p, p) of ``H = (A X A^T) o (A S^{-1} A^T)`` (sparse ``Z``), ``H`` formed by blocks.
+
+        Parameters
+        ----------
+        rows:
+            ``(m, N)`` matrix ``A`` of the rows ``b_e`` (sparse or dense).
+        xt, sit:
+            ``(N, m)`` C-contiguous ``(A X)^T`` and ``(A S^{-1})^T``.
+        """
+        m, s0, z0 = xt.shape[1], self.s0, self.z0[self.s0]
+        w = np.empty((m, self.p))  # H Z_o, a block of rows at a time (H symmetric)
+        for e0 in range(0, m, HADAMARD_BLOCK):
+            e1 = min(m, e0 + HADAMARD_BLOCK)
+            hc = rows @ np.ascontiguousarray(xt[:, e0:e1])  # (m, block) columns of H
+            hc *= rows @ np.ascontiguousarray(sit[:, e0:e1])
+            w[e0:e1] = (self.zot @ hc).T
+        m0 = self.zot @ w  # Z_o^T H Z_o
+        # the rank-two correction, from the columns of H on the pivot's support
+        hc = rows @ np.ascontiguousarray(xt[:, s0])
+        hc *= rows @ np.ascontiguousarray(sit[:, s0])
+        hz0 = hc @ z0  # H z_0
+        v = self.zot @ hz0 - 0.5 * float(z0 @ hz0[s0]) * self.rho
+        m0 -= np.outer(v, self.rho)
+        m0 -= np.outer(self.rho, v)
         return m0
 
     def coefficients(self, y: np.ndarray) -> np.ndarray:
@@ -118,7 +208,10 @@ class _TraceFree:
             c[self.others] = y
             c[self.k0] = -float(self.rho @ y)
             return c
-        return self.house @ y
+        if self.y is not None:  # T y
+            y = sla.solve_triangular(self.up, sla.solve_triangular(self.low, y, lower=True, unit_diagonal=True))
+        c = np.concatenate([[0.0], y])
+        return c - 2.0 * self.v * float(self.v[1:] @ y)
 
 
 class _StepLength:
@@ -129,7 +222,7 @@ class _StepLength:
     and the corrector's steps, which is several times faster than two triangular solves per step)
     and found by LAPACK's ``dsyevr`` for that one eigenvalue. Above, Lanczos on ``L^{-1} D L^{-T}``
     started from the extreme eigenvector of the previous call (the directions of successive
-    iterations are alike).
+    iterations are alike). :meth:`fraction` is the step the iteration takes.
     """
 
     def __init__(self, n: int) -> None:
@@ -137,11 +230,39 @@ class _StepLength:
         self.v0 = np.random.default_rng(0).normal(size=n)
         self.chol: np.ndarray | None = None
         self.inv: np.ndarray | None = None
+        self.full = {False: True, True: True}  # by fraction < 1: was the last such step a full one?
 
     def factor(self, chol: np.ndarray) -> None:
         """Use the lower Cholesky factor ``chol`` for the following calls."""
         self.chol = chol
         self.inv = None
+
+    def fraction(self, base: np.ndarray, dmat, fraction: float, tol: float = 1e-6) -> float:
+        """The step ``min(1, fraction t)``, ``t`` the largest with ``base + t D >= 0``.
+
+        While the steps of a kind (predictor, ``fraction = 1``, or corrector) are full -- a dual step
+        usually is -- the full step is checked first by one Cholesky test of ``base + D / fraction``,
+        several times cheaper than the eigenvalue; above :data:`SMALL_N` only, where it pays.
+
+        Parameters
+        ----------
+        base:
+            ``(N, N)`` the matrix whose factor :meth:`factor` was given (``X`` or ``S``).
+        dmat:
+            ``(N, N)`` symmetric direction ``D``, dense or sparse.
+        fraction:
+            Fraction of the step to the boundary taken, in ``(0, 1]``.
+        tol:
+            Relative tolerance of the Lanczos eigenvalue (above :data:`DENSE_MAX_N`).
+        """
+        key = fraction < 1.0
+        if self.full[key] and self.n > SMALL_N:
+            dd = dmat.toarray() if sp.issparse(dmat) else dmat
+            if not _lapack.dpotrf(base + dd / fraction, lower=1)[1]:
+                return 1.0
+        out = min(1.0, fraction * self(dmat, tol))
+        self.full[key] = out >= 1.0
+        return out
 
     def __call__(self, dmat, tol: float = 1e-6) -> float:
         n, chol = self.n, self.chol
@@ -236,11 +357,14 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     """
     pb = problem
     n, z = pb.n, pb.z
-    i, j = pb.i, pb.j
-    m = len(i)
     nk = n - 3
     floor = rank_threshold(n, 1.0)
     tau = pb.tau
+    basis = _TraceFree(z, tau, rows=pb.dim > SMALL_N)
+    p = basis.p
+    # every edge-indexed array below is in the basis' edge order
+    i, j = (pb.i, pb.j) if basis.perm is None else (pb.i[basis.perm], pb.j[basis.perm])
+    m = len(i)
     inc = pb.rows(i, j)  # (m, N): row e is b_e
     big_n = inc.shape[1]
     eye = np.eye(big_n)
@@ -248,6 +372,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     # products with the rows: sparse, but dense where the matrix is so small that the sparse products'
     # fixed cost dominates
     inc_op = inc.toarray() if big_n <= SMALL_N else inc
+    nb = basis.b if basis.y is not None else 0
+    inc_top, inc_rest = inc_op[:nb], inc_op[nb:]  # the edges R^c and R of a dense basis with rows
     # every product b_e[c] b_e[c'] of a row's entries, as (edge, flat index c N + c', value)
     coo = inc.tocoo()
     order = np.argsort(coo.row, kind="stable")
@@ -281,15 +407,12 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         """``b_e^T (A B) b_e`` per edge from ``A_rows A`` and ``A_rows B`` (``B`` symmetric)."""
         return np.einsum("ek,ek->e", aa, ab)
 
-    basis = _TraceFree(z, tau)
-    p = basis.p
     c0 = nk * tau / float(tau @ tau) if start is None else np.asarray(start, dtype=float)
     w0 = np.asarray(z @ c0).ravel()
+    if basis.perm is not None:
+        w0 = w0[basis.perm]
     c_mat = omega_dense(w0) + pb.constant
     c_mat = 0.5 * (c_mat + c_mat.T)
-
-    def a_op(y_mat: np.ndarray) -> np.ndarray:  # (tr(F_k Y))_k with F_k = -Omega(z'_k), F_lambda = I
-        return np.concatenate([-basis.rmv(gvec(y_mat)), [float(np.trace(y_mat))]])
 
     def ds_of(dy: np.ndarray):  # -sum_k dy_k F_k
         w = basis.mv(dy[:p])
@@ -307,7 +430,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
     if dense:
         lam_c = float(sla.eigh(c_mat, eigvals_only=True, subset_by_index=[0, 0])[0])
     else:
-        lam_c = float(spla.eigsh(c_mat, k=1, which="SA", tol=1e-3, return_eigenvectors=False)[0])
+        lam_c = float(spla.eigsh(c_mat, k=1, which="SA", tol=1e-3, return_eigenvectors=False,
+                                 v0=np.random.default_rng(1).normal(size=big_n))[0])  # reproducible start
     y[p] = lam_c - 1.0
     x = eye / big_n
     s_mat = c_mat - y[p] * eye
@@ -340,9 +464,11 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         lam = float(y[p])
         last_ub, last = lam + gap, (x, y, s_mat)
         gaps.append(gap)
-        ax = a_op(x)
+        gx = gvec(x)
+        ax = np.concatenate([-basis.rmv(gx), [float(np.trace(x))]])
         r_p = b - ax
-        feas = float(np.linalg.norm(r_p))
+        # the residual's norm in an orthonormal basis where Z' has one (the same test whatever the rows)
+        feas = float(np.linalg.norm(r_p)) if basis.y is None else float(np.hypot(basis.residual_norm(gx), r_p[p]))
         if feas <= 1e-8:
             if gap <= max(floor, rel_gap * abs(lam)):
                 status = "optimal"
@@ -358,11 +484,24 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             progress(it, lam, gap)
         mu_c = gap / big_n
         inc_x, inc_si = inc_op @ x, inc_op @ s_inv  # (m, N): rows b_e^T X, b_e^T S^{-1}
-        hmat = gather(inc_x)
-        hmat *= gather(inc_si)
         schur = np.empty((p + 1, p + 1))
-        schur[:p, :p] = basis.congruence(hmat)
-        del hmat
+        if basis.y is not None:
+            # H = [b_e^T X b_f] o [b_e^T S^-1 b_f] on the rows R^c and the block R x R only
+            xt, sit = np.ascontiguousarray(inc_x.T), np.ascontiguousarray(inc_si.T)  # (N, m)
+            h_top = inc_top @ xt
+            h_top *= inc_top @ sit
+            h_rr = inc_rest @ np.ascontiguousarray(xt[:, nb:])
+            h_rr *= inc_rest @ np.ascontiguousarray(sit[:, nb:])
+            schur[:p, :p] = basis.congruence_blocks(h_top, h_rr)
+            del h_top, h_rr
+        elif basis.sparse:
+            schur[:p, :p] = basis.congruence_hadamard(inc_op, np.ascontiguousarray(inc_x.T),
+                                                      np.ascontiguousarray(inc_si.T))
+        else:
+            hmat = gather(inc_x)
+            hmat *= gather(inc_si)
+            schur[:p, :p] = basis.congruence(hmat)
+            del hmat
         cross = -basis.rmv(gvec_product(inc_x, inc_si))
         schur[:p, p] = cross
         schur[p, :p] = cross
@@ -380,11 +519,14 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
             ap = _bracket_step(x, dx_a)
             ad = _bracket_step(s_mat, ds_a)
         else:
-            ap = min(1.0, step_x(dx_a, 1e-3))
-            ad = min(1.0, step_s(ds_a, 1e-3))
+            ap = step_x.fraction(x, dx_a, 1.0, 1e-3)
+            ad = step_s.fraction(s_mat, ds_a, 1.0, 1e-3)
         mu_aff = (gap + ap * float(np.sum(dx_a * s_mat)) + ad * _inner(x, ds_a)
                   + ap * ad * _inner(dx_a, ds_a)) / big_n
-        sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** 3
+        # Mehrotra's sigma = (mu_aff / mu)^e with SDPT3's e = max(1, 3 min(steps)^2): more centring
+        # after a short predictor step (SDPT3 drops to e = 1 once mu < 1e-6; here e stays)
+        sigma = min(1.0, max(mu_aff, 0.0) / mu_c) ** max(1.0, 3.0 * min(ap, ad) ** 2)
+        frac = STEP_FRACTION + STEP_FRACTION_GAIN * min(ap, ad)
         # corrector: phi = (sigma mu I - dX_a dS_a) S^{-1}
         r_phi = sigma * mu_c * eye - times(ds_a, dx_a).T
         a_phi = np.concatenate([-basis.rmv(gvec_product(inc_op @ r_phi, inc_si)), [float(np.sum(r_phi * s_inv))]])
@@ -392,8 +534,8 @@ def solve(problem: StressProblem, *, progress: Progress | None = None, rel_gap: 
         ds = ds_of(dy)
         dx = (r_phi - times(ds, x).T) @ s_inv - x
         dx = 0.5 * (dx + dx.T)
-        ap = min(1.0, STEP_FRACTION * step_x(dx))
-        ad = min(1.0, STEP_FRACTION * step_s(ds))
+        ap = step_x.fraction(x, dx, frac)
+        ad = step_s.fraction(s_mat, ds, frac)
         x = x + ap * dx
         x = 0.5 * (x + x.T)
         y = y + ad * dy
