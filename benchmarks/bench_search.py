@@ -149,8 +149,13 @@ def main(argv: list[str] | None = None) -> int:
         placed = place(doc, kind, rng)
         jobs += [(k, kind, s, placed) for s in args.strategies]
     t0 = time.perf_counter()
+    rows = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        rows = list(pool.map(run_one, jobs))
+        for r in pool.map(run_one, jobs):   # in order; one line per search as it ends
+            rows.append(r)
+            when = f"{r['time_to_localise_s']:.0f} s" if r["success"] else f"failed ({r['failure']})"
+            print(f"  [{len(rows)}/{len(jobs)}] {r['plant']} {r['kind']} {r['strategy']}: {when}",
+                  file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float) + "\n")

@@ -315,7 +315,18 @@ class SourcePosterior:
         return resampled
 
     def _log_likelihood(self, p: np.ndarray, c: np.ndarray, cens: np.ndarray, dt: float) -> np.ndarray:
-        """``(N,)`` log-likelihood of readings ``c`` ``(m,)`` at ``p`` ``(m, 2)`` (censored where ``cens``)."""
+        """``(N,)`` log-likelihood of readings ``c`` ``(m,)`` at ``p`` ``(m, 2)`` (censored where ``cens``).
+
+        Without censored readings, one compiled loop over the particles and readings (the shielding's
+        optical depths computed first); with them, the numpy arrays of :meth:`expected_counts`."""
+        if not cens.any():
+            f = self.field
+            shielded = f.shielding is not None and f.shielding.active
+            tau = f.shielding.optical_depth_pairs(p, self.particles[:, :2]) if shielded else np.zeros((1, 1))
+            ll = np.empty(len(self.particles))
+            _poisson_kernel()(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(c, dtype=float), float(dt),
+                              self.particles, f.efficiency, f.attenuation, f.detector_radius, tau, shielded, ll)
+            return ll
         lam = np.maximum(self.expected_counts(p, dt), 1e-300)            # (m, N)
         ll = np.zeros(lam.shape[1])
         exact = ~cens
@@ -409,3 +420,35 @@ class SourcePosterior:
         ev, vec = np.linalg.eigh(cov)
         axes = np.sqrt(np.maximum(ev[::-1], 0.0) * (-2.0 * math.log(1.0 - level)))
         return CredibleRegion(level, m, float(r[order[k]]), cov, axes, float(math.atan2(vec[1, -1], vec[0, -1])))
+
+
+_KERNEL = []
+
+
+def _poisson_kernel():
+    """The compiled :func:`_poisson_ll` (numba imported at the first update, as in
+    :mod:`formplan.sensing.shielding`)."""
+    if not _KERNEL:
+        from numba import njit
+
+        _KERNEL.append(njit(cache=True, nogil=True)(_poisson_ll))
+    return _KERNEL[0]
+
+
+def _poisson_ll(p, c, dt, theta, efficiency, mu_air, r_d, tau, shielded, out):
+    """``out[j] = sum_i c_i log(lambda_ij dt) - lambda_ij dt`` for particles ``theta`` ``(N, 4)`` and
+    readings ``c`` at ``p`` ``(n, 2)``; ``lambda`` the count model of the module docstring, ``tau`` ``(n, N)``
+    the optical depths when ``shielded``."""
+    k = efficiency / (4.0 * math.pi)
+    for j in range(theta.shape[0]):
+        qx, qy, s, b = theta[j, 0], theta[j, 1], math.exp(theta[j, 2]), theta[j, 3]
+        acc = 0.0
+        for i in range(p.shape[0]):
+            dx, dy = p[i, 0] - qx, p[i, 1] - qy
+            d = max(math.sqrt(dx * dx + dy * dy), r_d)
+            g = k * math.exp(-mu_air * d) / (d * d)
+            if shielded:
+                g *= math.exp(-tau[i, j])
+            lam = max((s * g + b) * dt, 1e-300)
+            acc += c[i] * math.log(lam) - lam
+        out[j] = acc
