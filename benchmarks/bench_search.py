@@ -40,6 +40,12 @@ from formplan.scenario import builtin_path, read_yaml, scenario_from_dict  # noq
 
 #: Strength range of the placed sources [Bq] (log-uniform).
 STRENGTHS = (3.0e8, 3.0e9)
+#: Attenuation of a round tank [1/m]: water at 662 keV (0.0857 cm²/g x 1 g/cm³). Obstacles are solid, so
+#: a steel tank would be a solid steel cylinder, through which a source 0.5 m deep is invisible
+#: (exp(-29)); a water-filled tank's steel shell is not modelled.
+TANK_MU = 8.57
+#: Every search's time budget [s]: a lawnmower needs about 1300 s to sweep the paper's plant at 10 m lanes.
+TIME_BUDGET = 2400
 #: Kinds of placement, cycled: one source in the open, behind a wall, inside a tank; two sources.
 KINDS = ("open", "behind-wall", "in-tank", "open", "behind-wall", "two-sources")
 
@@ -54,12 +60,12 @@ def plant_documents(generated: int) -> list[dict]:
         doc["mission"].pop("goal", None)
         doc["mission"]["mode"] = "search"
         doc["name"] = f"{doc['name']}-search"
-        doc["search"] = {"time_budget": 1200}
         docs.append(doc)
     for doc in docs:
-        steel = [o["name"] for o in doc["map"]["obstacles"] if o["type"] == "circle" and o.get("name")]
+        tanks = [o["name"] for o in doc["map"]["obstacles"] if o["type"] == "circle" and o.get("name")]
         doc["radiation"] = {**doc.get("radiation", {}), "sources": [],
-                            "shielding": {"default": "concrete", "obstacles": {k: "steel" for k in steel}}}
+                            "shielding": {"default": "concrete", "obstacles": {k: TANK_MU for k in tanks}}}
+        doc["search"] = {**doc.get("search", {}), "time_budget": TIME_BUDGET}
     return docs
 
 
@@ -86,7 +92,7 @@ def place(doc: dict, kind: str, rng: np.random.Generator) -> dict:
         if tanks:
             t = tanks[int(rng.integers(len(tanks)))]
             a = rng.uniform(0, 2 * math.pi)
-            depth = rng.uniform(0.2, 1.0)
+            depth = rng.uniform(0.1, 0.5)
             sources.append(np.asarray(t.center) + (t.radius - depth) * np.array([math.cos(a), math.sin(a)]))
         else:
             kind = "behind-wall"

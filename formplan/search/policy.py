@@ -9,17 +9,23 @@ The information proxy
 ---------------------
 The expected information gain of a reading is the mutual information between the source's
 parameters and the counts. For ``n`` robots counting ``T`` seconds at a candidate pose it is
-approximated with ``M`` equally weighted particles drawn from the posterior: robot ``i``'s expected
-count ``lambda_ij`` under particle ``j`` is the signal, Poisson noise of variance ``E_j[lambda_ij]``
-the noise, and each robot is a Gaussian channel:
+approximated with ``M`` equally weighted particles drawn from the posterior, robot ``i``'s expected
+count under particle ``j`` being ``lambda_ij``, in two parts:
 
-.. math::  I \approx \sum_i \tfrac{1}{2} \log\Big(1 + \frac{\mathrm{Var}_j[\lambda_{ij}]}
-           {\mathrm{E}_j[\lambda_{ij}]}\Big)
+- *Detection.* ``q`` is the fraction of particles under which some robot would see a count
+  ``DETECTION_SIGMAS`` standard deviations above the particle's background ``B_j T``. Whether the
+  formation detects the source is a binary outcome of entropy ``H(q) = -q log q - (1 - q) log(1 - q)``:
+  the information a search gains where it can rule a region in or out, at most ``log 2``, and small
+  where few particles are (the mass decides, not how loud those few would be).
+- *Localisation, given a detection.* Each robot as a Gaussian channel, the spread of
+  ``lambda_ij`` over the particles the signal and Poisson noise of variance ``E_j[lambda_ij]``:
+  ``C = sum_i 1/2 log(1 + Var_j[lambda_ij] / E_j[lambda_ij])`` (the channel-capacity bound; the robots'
+  readings are treated as independent, which overcounts for robots close together), weighted by ``q``.
 
-(the channel-capacity bound of a signal of that variance in that noise; the robots' readings are
-treated as independent, which overcounts for robots close together). It is cheap, one
-``(robots x candidates) x M`` array of expected counts, shielding included, and it is zero where the
-particles agree on the reading. A candidate's score is ``I / (t_drive + T)``: information per second,
+.. math::  I \approx H(q) + q\, C
+
+It is cheap, one ``(robots x candidates) x M`` array of expected counts, shielding included, and it is
+zero where the particles agree on the reading. A candidate's score is ``I / (t_drive + T)``: information per second,
 ``t_drive`` the geodesic driving time at the reference speed. Candidates whose predicted dose (the
 posterior-mean dose rate of the most exposed robot over ``t_drive + T``) exceeds half the dose a robot
 has left are dropped.
@@ -43,6 +49,8 @@ from formplan.search.area import SearchArea
 GAIN_TIME = 10.0
 #: Posterior samples a candidate's information is predicted with.
 GAIN_PARTICLES = 300
+#: A count this many standard deviations (Poisson, of the background) above the background is a detection.
+DETECTION_SIGMAS = 3.0
 #: A new target replaces the previous one, not reached yet, only when it scores this many times higher.
 HYSTERESIS = 1.5
 
@@ -71,8 +79,13 @@ def information_gain(posterior, positions: np.ndarray, count_time: float, sample
     lam = posterior.expected_counts(p.reshape(-1, 2), count_time, particles=samples)   # (C n, M)
     mean = lam.mean(axis=1)
     var = lam.var(axis=1)
-    info = 0.5 * np.log1p(var / np.maximum(mean, 1e-12))
-    return info.reshape(c, n).sum(axis=1)
+    channel = (0.5 * np.log1p(var / np.maximum(mean, 1e-12))).reshape(c, n).sum(axis=1)
+    bg = samples[:, 3] * count_time                                                       # (M,)
+    excess = (lam.reshape(c, n, -1) - bg).max(axis=1)                                     # (C, M)
+    detect = np.mean(excess > DETECTION_SIGMAS * np.sqrt(bg + 1.0), axis=1)               # (C,)
+    q = np.clip(detect, 1e-12, 1 - 1e-12)
+    entropy = -(q * np.log(q) + (1 - q) * np.log1p(-q))
+    return np.where((detect > 0) & (detect < 1), entropy, 0.0) + detect * channel
 
 
 @dataclass

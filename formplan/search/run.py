@@ -52,6 +52,10 @@ SNAPSHOT_PARTICLES = 1000
 JITTER_FLOOR = 0.05
 #: Readings (of every robot) whose fit is checked before the stopping rule is accepted.
 FIT_WINDOW = 30
+#: The heaviest particles whose fit to the recent readings is tried (the best of them counts).
+FIT_PARTICLES = 200
+#: Rebuilds of the posterior before a misfit ends the search (the readings do not fit one source).
+MAX_REBUILDS = 3
 #: Readings per batch when the posterior is rebuilt from the prior.
 REBUILD_BATCH = 20
 #: Consecutive targets the planner may fail to reach before the search gives up.
@@ -262,7 +266,7 @@ class _Search:
             self.detectors = FaultyDetectors(self.detectors, corrupt, np.ones(self.n, bool))
         self.control = control.replace(hold_time=0.0)   # a leg starts moving at once
         self.records: dict[str, list] = {k: [] for k in "tpcdrmws"}
-        self.restarts = 0
+        self.restarts, self.next_check = 0, 0
         self.dose = np.zeros(self.n)
         self.snapshots: list[tuple[float, np.ndarray, np.ndarray, Any]] = []
         self.legs: list[Leg] = []
@@ -355,6 +359,9 @@ class _Search:
             if stop_at < end:
                 continue
             hit = self.localised_at is None and self.region.radius <= s.stop_radius and self.consistent()
+            if self.failure is not None:
+                go_on = False
+                break
             if hit:
                 self.localised_at = self.now + t_leg
             if hit or (purpose == "search" and self.strategy == "information" and t_leg >= s.replan_interval):
@@ -392,26 +399,35 @@ class _Search:
         return True
 
     def consistent(self) -> bool:
-        """Do the recent readings fit the posterior's estimate? The Poisson deviance of the last
-        :data:`FIT_WINDOW` readings under the posterior-mean source against its chi-square bound
-        (``dof + 4 sqrt(2 dof)``). When they do not, the cloud collapsed onto a wrong place (the filter's
+        """Do the recent readings fit the posterior? The smallest Poisson deviance of the last
+        :data:`FIT_WINDOW` readings under the :data:`FIT_PARTICLES` heaviest particles, against the
+        chi-square bound ``dof + 4 sqrt(2 dof)``. When they do not, the cloud collapsed onto a wrong place (the filter's
         particles cannot recover from that alone): the posterior is rebuilt from the prior with every
-        reading so far, and the stopping rule waits."""
+        reading so far, and the stopping rule waits :data:`FIT_WINDOW` readings. After
+        :data:`MAX_REBUILDS` rebuilds a misfit ends the search: the readings do not fit one source."""
         rec = self.records
+        if len(rec["t"]) < self.next_check:
+            return False   # the rebuilt posterior has not seen enough new readings yet
         k = min(FIT_WINDOW, len(rec["t"]))
         p = np.concatenate(rec["p"][-k:])
         c = np.concatenate(rec["c"][-k:])
         w = np.repeat(np.asarray(rec["w"][-k:], float), self.n)
         ok = np.isfinite(c) & ~np.concatenate(rec["s"][-k:])
         post = self.posterior
-        mean = np.r_[post.mean_position, math.log(post.mean_strength), post.mean_background]
-        lam = np.maximum(post.expected_counts(p[ok], 1.0, particles=mean[None])[:, 0] * w[ok], 1e-300)
-        cc = c[ok]
-        dev = 2.0 * float(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0) - (cc - lam)))
+        top = post.particles[np.argsort(post.log_weights)[::-1][:FIT_PARTICLES]]
+        lam = np.maximum(post.expected_counts(p[ok], 1.0, particles=top) * w[ok, None], 1e-300)   # (rows, k)
+        cc = c[ok, None]
+        dev = 2.0 * float(np.min(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0)
+                                        - (cc - lam), axis=0)))
         dof = int(ok.sum())
         if dev <= dof + 4.0 * math.sqrt(2.0 * dof):
             return True
+        if self.restarts >= MAX_REBUILDS:
+            self.failure = (f"the readings do not fit one source (Poisson deviance {dev:.0f} for {dof} readings "
+                            f"after {self.restarts} rebuilds of the posterior): more than one source, or a model error")
+            return False
         self.rebuild()
+        self.next_check = len(rec["t"]) + FIT_WINDOW
         return False
 
     def rebuild(self) -> None:
