@@ -223,7 +223,8 @@ def test_a_search_locates_the_source_in_the_hall(hall, strategy):
     e = r.estimate
     assert r.failure is None and r.localised
     assert e["error_m"] <= 1.0 and e["inside_region"]
-    assert r.radius[np.searchsorted(r.t, r.time_to_localise) - 1] <= hall.search.stop_radius   # the reading that ended then
+    ended = np.searchsorted(r.t, r.time_to_localise) - 1   # the reading that ended then
+    assert r.radius[ended] <= hall.search.stop_radius
     assert np.all(r.dose[-1] <= hall.search.dose_budget)
     assert r.min_clearance > 0
     assert r.legs[-1].purpose == "surround"
