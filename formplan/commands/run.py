@@ -152,11 +152,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"speed limits: in-motion peak error {c['speed_limited']['tracking_error_max_in_motion_m']:.3f} m "
                   f"vs baseline {c['baseline_no_speed_limits']['tracking_error_max_in_motion_m']:.3f} m "
                   f"({c['in_motion_peak_ratio']:.1f}x)")
-    print(f"wrote {out}/ in {mission.timings.get('total', 0.0):.1f} s")
-    if mission.failure:
-        print(f"formplan run: mission failed: {mission.failure}", file=sys.stderr)
-        return 1
-    return 0
+    return _finish(out, mission.timings, mission.failure, "mission")
 
 
 def _search(args: argparse.Namespace, sc, out: Path, plan_kwargs: dict, t_start: float) -> int:
@@ -181,8 +177,13 @@ def _search(args: argparse.Namespace, sc, out: Path, plan_kwargs: dict, t_start:
     print(f"drove {result.distance:.0f} m in {result.duration:.0f} s over {len(result.legs)} legs; "
           f"largest dose {max(dose):.3g} of {result.dose_budget:g} µSv; "
           f"min clearance {result.min_clearance:.3f} m")
-    print(f"wrote {out}/ in {result.timings.get('total', 0.0):.1f} s")
-    if result.failure:
-        print(f"formplan run: search failed: {result.failure}", file=sys.stderr)
+    return _finish(out, result.timings, result.failure, "search")
+
+
+def _finish(out: Path, timings: dict, failure: str | None, what: str) -> int:
+    """The run's last line, the failure's reason on stderr, and the exit code (0, or 1 on a failure)."""
+    print(f"wrote {out}/ in {timings.get('total', 0.0):.1f} s")
+    if failure:
+        print(f"formplan run: {what} failed: {failure}", file=sys.stderr)
         return 1
     return 0
