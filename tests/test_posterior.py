@@ -229,3 +229,18 @@ def test_saturated_detectors_read_as_censored_find_the_source():
     assert np.linalg.norm(fits["censored"].mean_position - src.position) < 0.1
     assert fits["censored"].credible_region().contains(src.position)
     assert not fits["exact"].credible_region().contains(src.position)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_the_compiled_likelihood_equals_the_count_model(wall):
+    """The compiled log-likelihood of uncensored readings is sum c log(lambda) - lambda with lambda from
+    expected_counts (the numpy count model, shielding included)."""
+    obstacles = [Obstacle.box((22, 21), (12, 0.5), name="wall")] if wall else []
+    sh = Shielding(World(BOUNDS, obstacles), "concrete") if wall else None
+    pf = SourcePosterior(RadiationField((), shielding=sh), PosteriorSettings(BOUNDS, n_particles=500, seed=4))
+    p = SHAPE + (20.0, 15.0)
+    c = np.random.default_rng(5).poisson(50.0, len(p)).astype(float)
+    lam = np.maximum(pf.expected_counts(p, 2.0), 1e-300)
+    want = np.sum(c[:, None] * np.log(lam) - lam, axis=0)
+    got = pf._log_likelihood(p, c, np.zeros(len(c), bool), 2.0)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-8)

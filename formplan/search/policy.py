@@ -189,7 +189,7 @@ class InformationPolicy:
         area = self.area
         drive = area.distances_from(pose[:2])
         reach = np.flatnonzero(np.isfinite(drive) & (drive > 0.5 * area.spacing))
-        reach = np.array([i for i in reach if i not in self.rejected], np.int64)
+        reach = reach[~np.isin(reach, np.fromiter(self.rejected, np.int64, len(self.rejected)))]
         if not len(reach):
             return Candidates(np.zeros((0, self.dim)), np.zeros(0), np.zeros(0), np.zeros(0))
         half = self.k - self.k // 2
