@@ -1,13 +1,14 @@
 """Particle-filter update speed: one update (likelihood + systematic resampling, shielding included) for
 7 robots and 5,000 particles on paper-plant's obstacles.
 
-Run: ``python benchmarks/bench_estimator.py [--repeats 30] [--particles 5000]``. The shielding is the
+Run: ``python benchmarks/bench_estimator.py [--repeats 100] [--particles 5000]``. The shielding is the
 documented defaults: concrete for the walls and buildings, steel for the tanks. Each timed update is
 one likelihood evaluation and one resampling (``resample_threshold = 1``, ``max_stages = 1``), for
 two particle clouds: the prior (uniform over the map: rays cross the most obstacles, the worst case for
 the chords) and the posterior after 60 readings. Beside it: the same update without shielding, and
 the chords by the full broadcast instead of the culled pairs. Prints medians [ms] against the
-target of 5 ms per update.
+target of 5 ms per update. The compiled loops run on every core (numba's threads; ``NUMBA_NUM_THREADS=1``
+for one).
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ TARGET_MS = 5.0
 TANKS = ("leaking-tank", "coolant-tank-a", "coolant-tank-b")
 
 
-def median_ms(fn, repeats: int) -> float:
+def median_ms(fn, repeats: int, setup=None) -> float:
     times = []
     for _ in range(repeats):
+        if setup is not None:
+            setup()
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
@@ -35,7 +38,7 @@ def median_ms(fn, repeats: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--repeats", type=int, default=100)
     ap.add_argument("--particles", type=int, default=5000)
     args = ap.parse_args()
     sc = load_scenario("paper-plant")
@@ -68,11 +71,10 @@ def main() -> None:
             pf = make(shielding)
             pf.settings.__dict__.update(resample_threshold=1.0, max_stages=1)   # one likelihood, one resampling
 
-            def step(pf=pf, cloud=cloud):
+            def reset(pf=pf, cloud=cloud):   # not timed
                 pf.particles = cloud.copy()
                 pf.log_weights = np.full(len(cloud), -np.log(len(cloud)))
-                pf.update(p, counts, 1.0)
-            rows.append(median_ms(step, args.repeats))
+            rows.append(median_ms(lambda pf=pf: pf.update(p, counts, 1.0), args.repeats, reset))
         q = cloud[:, :2]
         pairs = median_ms(lambda q=q: sh.optical_depth_pairs(p, q), args.repeats)
         full = median_ms(lambda q=q: sh.optical_depth(q[None], p[:, None]), max(3, args.repeats // 5))

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy import stats
 
 from formplan.geometry import Obstacle, World
@@ -244,3 +245,33 @@ def test_the_compiled_likelihood_equals_the_count_model(wall):
     want = np.sum(c[:, None] * np.log(lam) - lam, axis=0)
     got = pf._log_likelihood(p, c, np.zeros(len(c), bool), 2.0)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=1, max_size=60), st.floats(0.0, 0.999999), st.integers(1, 80))
+def test_systematic_indices_are_the_searchsorted_draw(w, u, k):
+    from formplan.sensing import _kernels
+    w = np.array(w) + 1e-3
+    w /= w.sum()
+    cdf = np.cumsum(w)
+    cdf[-1] = 1.0
+    expected = np.minimum(np.searchsorted(cdf, (u + np.arange(k)) / k, side="right"), len(w) - 1)
+    np.testing.assert_array_equal(_kernels.systematic_indices(w, u, k), expected)
+
+
+def test_regularised_jitter_is_h_sigma_with_a_floor_and_clipped():
+    from formplan.sensing import _kernels
+    rng = np.random.default_rng(3)
+    theta = rng.normal([5.0, 5.0, 20.0, 1.0], [2.0, 0.5, 1.0, 0.0], (400, 4))
+    w = rng.random(400)
+    w /= w.sum()
+    idx = rng.integers(0, 400, 400)
+    h, floor = 0.3, np.array([0.0, 0.0, 0.0, 0.07])
+    lo, hi = np.full(4, -1e9), np.full(4, 1e9)
+    out = _kernels.regularised_resample(theta, w, idx, np.ones((400, 4)), h, floor, lo, hi)
+    sigma = np.sqrt(w @ (theta - w @ theta) ** 2)
+    np.testing.assert_allclose(out - theta[idx], np.broadcast_to(np.maximum(h * sigma, floor), (400, 4)), rtol=1e-9)
+    clipped = _kernels.regularised_resample(theta, w, idx, np.full((400, 4), 50.0), h, floor, lo, theta.max(0))
+    np.testing.assert_array_equal(clipped, np.broadcast_to(theta.max(0), (400, 4)))
+    np.testing.assert_array_equal(_kernels.regularised_resample(theta, w, idx, np.zeros((1, 4)), 0.0, floor, lo, hi),
+                                  theta[idx])

@@ -205,3 +205,34 @@ def test_check_says_the_live_estimate_ignores_shielding(tmp_path, capsys):
     assert f"shielding  default concrete, 1 obstacle(s) named; {SHIELDING_NOTE}" in out
     assert main(["check", "paper-plant"]) == 0
     assert "shielding" not in capsys.readouterr().out  # no key, no note
+
+
+near = st.floats(-3.0, 13.0, allow_nan=False)
+VERTICES = [tuple(v) for o in (BOX, TILTED) for v in np.asarray(o.vertices, float)] + [(0.0, 9.0), (1.0, 10.0)]
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(st.tuples(near, near), st.sampled_from(VERTICES)), min_size=1, max_size=6),
+       st.lists(st.one_of(st.tuples(near, near), st.sampled_from(VERTICES)), min_size=1, max_size=40))
+def test_wedge_culled_pairs_equal_the_broadcast_near_inside_and_on_obstacles(det, src):
+    # detectors and sources anywhere around the three obstacles, inside them and on their corners and
+    # the disc's rim: the wedge and distance culling never drops a chord
+    det, src = np.array(det, float), np.array(src, float)
+    np.testing.assert_allclose(SH.optical_depth_pairs(det, src), SH.optical_depth(src[None], det[:, None]),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_wedges_by_hand():
+    from formplan.sensing import _kernels
+    # seen from (-1, 0.5) the box [0, 2] x [0, 1] lies between the rays to (0, 0) and (0, 1), 1 m away;
+    # the disc of radius 1 at (0, 10) seen from the origin: tangent rays at +-asin(1/10), 9 m away
+    p = np.array([[-1.0, 0.5], [0.0, 0.0], [1.0, 0.5]])
+    n, c, m, box, verts, mu_poly, circ, mu_circ = SH.pair_terms()
+    w = _kernels.wedges(p, verts, _kernels.edge_values(p, n, c), m, circ)
+    np.testing.assert_allclose(w[0, 0, :4], [1 / math.sqrt(1.25), -0.5 / math.sqrt(1.25),
+                                             1 / math.sqrt(1.25), 0.5 / math.sqrt(1.25)], atol=1e-12)
+    assert w[0, 0, 4] == pytest.approx(1.0)
+    a = math.asin(0.1)
+    np.testing.assert_allclose(w[1, 2, :4], [math.sin(a), math.cos(a), -math.sin(a), math.cos(a)], atol=1e-12)
+    assert w[1, 2, 4] == pytest.approx(81.0)
+    assert w[2, 0, 4] == -1.0 and w[1, 0, 4] == -1.0         # inside the box, and on its corner: always tested

@@ -56,6 +56,9 @@ from scipy.special import gammainc
 from formplan.sensing.radiation import MAX_STRENGTH, RadiationError, RadiationField
 
 _DIM = 4   # x, y, log S, B
+#: The compiled likelihood's obstacle arguments for an unshielded field (none).
+_NO_OBSTACLES = (np.zeros((2, 0)), np.zeros(0), 1, np.zeros((0, 4)), np.zeros((0, 1, 2)), np.zeros(0),
+                 np.zeros((0, 3)), np.zeros(0))
 
 
 def _normalised(lw: np.ndarray) -> np.ndarray:
@@ -235,11 +238,9 @@ class SourcePosterior:
     def draw(self, k: int) -> np.ndarray:
         """``(k, 4)`` particles drawn from the posterior (systematic, with the filter's generator), for
         predictions that need equally weighted samples."""
-        w = self.weights
-        cdf = np.cumsum(w)
-        cdf[-1] = 1.0
-        idx = np.searchsorted(cdf, (self.rng.random() + np.arange(int(k))) / int(k), side="right")
-        return self.particles[np.minimum(idx, len(w) - 1)]
+        from formplan.sensing import _kernels
+
+        return self.particles[_kernels.systematic_indices(self.weights, self.rng.random(), int(k))]
 
     def update(self, positions: np.ndarray, counts: np.ndarray, dt: float, valid: np.ndarray | None = None,
                saturated: np.ndarray | None = None) -> bool:
@@ -317,15 +318,20 @@ class SourcePosterior:
     def _log_likelihood(self, p: np.ndarray, c: np.ndarray, cens: np.ndarray, dt: float) -> np.ndarray:
         """``(N,)`` log-likelihood of readings ``c`` ``(m,)`` at ``p`` ``(m, 2)`` (censored where ``cens``).
 
-        Without censored readings, one compiled loop over the particles and readings (the shielding's
-        optical depths computed first); with them, the numpy arrays of :meth:`expected_counts`."""
+        Without censored readings, one compiled loop over the particles and readings, in parallel, each
+        pair's optical depth computed in place (:func:`formplan.sensing._kernels.poisson_ll`); with them,
+        the numpy arrays of :meth:`expected_counts`."""
         if not cens.any():
+            from formplan.sensing import _kernels   # numba, imported at the first update
+
             f = self.field
+            p = np.ascontiguousarray(p, dtype=float)
+            theta = np.ascontiguousarray(self.particles)
             shielded = f.shielding is not None and f.shielding.active
-            tau = f.shielding.optical_depth_pairs(p, self.particles[:, :2]) if shielded else np.zeros((1, 1))
-            ll = np.empty(len(self.particles))
-            _poisson_kernel()(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(c, dtype=float), float(dt),
-                              self.particles, f.efficiency, f.attenuation, f.detector_radius, tau, shielded, ll)
+            terms = f.shielding.pair_terms() if shielded else _NO_OBSTACLES
+            ll = np.empty(len(theta))
+            _kernels.poisson_ll(p, np.ascontiguousarray(c, dtype=float), float(dt), theta, f.efficiency,
+                                f.attenuation, f.detector_radius, shielded, *terms, ll)
             return ll
         lam = np.maximum(self.expected_counts(p, dt), 1e-300)            # (m, N)
         ll = np.zeros(lam.shape[1])
@@ -352,18 +358,15 @@ class SourcePosterior:
     # ------------------------------------------------------------------ resampling
     def resample(self) -> None:
         """Systematic resampling, then the regularisation jitter (module docstring); weights reset to uniform."""
+        from formplan.sensing import _kernels
+
         n = self.settings.n_particles
         w = self.weights
-        cdf = np.cumsum(w)
-        cdf[-1] = 1.0
-        idx = np.searchsorted(cdf, (self.rng.random() + np.arange(n)) / n, side="right")
-        sigma = np.sqrt(np.maximum(np.einsum("i,ij->j", w, (self.particles - w @ self.particles) ** 2), 0.0))
-        x = self.particles[np.minimum(idx, n - 1)]
+        idx = _kernels.systematic_indices(w, self.rng.random(), n)
         h = self.settings.jitter * (4.0 / ((_DIM + 2) * n)) ** (1.0 / (_DIM + 4))
-        if h > 0:
-            x = x + self.rng.standard_normal((n, _DIM)) * np.maximum(h * sigma, self.settings.min_jitter)
-            np.clip(x, self._lo, self._hi, out=x)
-        self.particles = x
+        noise = self.rng.standard_normal((n, _DIM)) if h > 0 else np.zeros((1, _DIM))
+        self.particles = _kernels.regularised_resample(np.ascontiguousarray(self.particles), w, idx, noise, h,
+                                                       np.asarray(self.settings.min_jitter), self._lo, self._hi)
         self.log_weights = np.full(n, -math.log(n))
         self.n_resamples += 1
 
@@ -420,35 +423,3 @@ class SourcePosterior:
         ev, vec = np.linalg.eigh(cov)
         axes = np.sqrt(np.maximum(ev[::-1], 0.0) * (-2.0 * math.log(1.0 - level)))
         return CredibleRegion(level, m, float(r[order[k]]), cov, axes, float(math.atan2(vec[1, -1], vec[0, -1])))
-
-
-_KERNEL = []
-
-
-def _poisson_kernel():
-    """The compiled :func:`_poisson_ll` (numba imported at the first update, as in
-    :mod:`formplan.sensing.shielding`)."""
-    if not _KERNEL:
-        from numba import njit
-
-        _KERNEL.append(njit(cache=True, nogil=True)(_poisson_ll))
-    return _KERNEL[0]
-
-
-def _poisson_ll(p, c, dt, theta, efficiency, mu_air, r_d, tau, shielded, out):
-    """``out[j] = sum_i c_i log(lambda_ij dt) - lambda_ij dt`` for particles ``theta`` ``(N, 4)`` and
-    readings ``c`` at ``p`` ``(n, 2)``; ``lambda`` the count model of the module docstring, ``tau`` ``(n, N)``
-    the optical depths when ``shielded``."""
-    k = efficiency / (4.0 * math.pi)
-    for j in range(theta.shape[0]):
-        qx, qy, s, b = theta[j, 0], theta[j, 1], math.exp(theta[j, 2]), theta[j, 3]
-        acc = 0.0
-        for i in range(p.shape[0]):
-            dx, dy = p[i, 0] - qx, p[i, 1] - qy
-            d = max(math.sqrt(dx * dx + dy * dy), r_d)
-            g = k * math.exp(-mu_air * d) / (d * d)
-            if shielded:
-                g *= math.exp(-tau[i, j])
-            lam = max((s * g + b) * dt, 1e-300)
-            acc += c[i] * math.log(lam) - lam
-        out[j] = acc

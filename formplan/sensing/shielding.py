@@ -25,10 +25,12 @@ are needed, ``(n_a, E)`` and ``(n_b, E)`` matrix products, and the rest is one b
 Discs use the closed form: the segment's parameter interval within ``r`` of the centre.
 
 For the case that matters, ``n`` detectors against ``N`` candidate sources (a filter's particles),
-:meth:`Shielding.optical_depth_pairs` runs the same arithmetic in one compiled loop (numba) over the
-pairs: the edge-line values at every detector and every source are two broadcasts, and for each
-pair an obstacle is skipped when its bounding box misses the segment's, and its edge test ends at the
-first edge line with both ends outside it (the Cohen-Sutherland rejection).
+:meth:`Shielding.optical_depth_pairs` runs the same arithmetic in one compiled loop over the pairs
+(numba, :mod:`formplan.sensing._kernels`, parallel over the sources), with no ``(N, E)`` temporaries:
+a pair skips an obstacle when its bounding box misses the segment's, or when the source lies outside
+the obstacle's wedge as seen from the detector (between the two rays that graze it) or nearer than
+it, and the edge test ends at the first edge line with both ends outside it (the Cohen-Sutherland
+rejection).
 
 Obstacles are closed sets: a segment running along a face has the length of its overlap with the
 face as its chord, and a segment touching a corner or a tangent point has chord 0.
@@ -165,7 +167,7 @@ class Shielding:
         self._box = (np.c_[verts[..., 0].min(axis=1), verts[..., 0].max(axis=1), verts[..., 1].min(axis=1),
                            verts[..., 1].max(axis=1)] if len(poly) else np.zeros((0, 4)))   # (P, 4) x0 x1 y0 y1
         self._cent = verts.mean(axis=1) if len(poly) else np.zeros((0, 2))   # inside each convex obstacle
-        self._n = normals.reshape(-1, 2).T.copy()                     # (2, P*M), polygon-major
+        self._n = np.ascontiguousarray(normals.reshape(-1, 2).T)      # (2, P*M), polygon-major
         self._c = offsets.reshape(-1)                                 # (P*M,)
         self._m = m_max
         self._circ = np.ascontiguousarray(np.array([[*obstacles[i].center, obstacles[i].radius]
@@ -273,8 +275,8 @@ class Shielding:
         """``(n, N)`` optical depth ``sum_k mu_k L_k`` [-] of the ray from every source to every detector.
 
         The same numbers as ``optical_depth(sources[None], detectors[:, None])`` (to rounding), computed by
-        a compiled loop over the pairs (module docstring): the edge-line values at both ends come from
-        two broadcasts, and a pair skips an obstacle whose bounding box its segment's misses.
+        a compiled loop over the pairs, in parallel over the sources (module docstring): a pair skips an
+        obstacle whose bounding box its segment's misses, or whose wedge from the detector it misses.
 
         Parameters
         ----------
@@ -285,78 +287,21 @@ class Shielding:
         """
         p, q = self._check(detectors, sources)
         p, q = np.ascontiguousarray(p.reshape(-1, 2)), np.ascontiguousarray(q.reshape(-1, 2))
-        out = np.zeros((len(p), len(q)))
         if not self.active or not len(p) or not len(q):
-            return out
-        nx, ny = self._n
-        hp = p[:, :1] * nx + p[:, 1:] * ny - self._c              # (n, P*M) edge-line values at the detectors
-        hq = q[:, :1] * nx + q[:, 1:] * ny - self._c              # (N, P*M) at the sources (no BLAS call for a
-        #                                                           product of inner size 2: its threads cost more)
-        _pairs_kernel()(p, q, hp, hq, self._m, self._box, self._mu_poly, self._circ, self._mu_circ, out)
+            return np.zeros((len(p), len(q)))
+        from formplan.sensing import _kernels
+
+        out = np.empty((len(p), len(q)))   # every entry written; np.zeros' fresh pages fault in the loop
+        _kernels.pairs_depth(p, q, *self.pair_terms(), out)
         return out
+
+    def pair_terms(self) -> tuple:
+        """The compiled pair loops' obstacle arguments (:mod:`formplan.sensing._kernels`): the polygons'
+        unit outward normals ``(2, P*M)`` and offsets ``(P*M,)``, edges per polygon, boxes ``(P, 4)``,
+        vertices ``(P, M, 2)`` and coefficients, the discs ``(C, 3)`` and theirs."""
+        return (self._n, self._c, self._m, self._box, self._verts, self._mu_poly, self._circ, self._mu_circ)
 
     def transmission_pairs(self, detectors: np.ndarray, sources: np.ndarray) -> np.ndarray:
         """``(n, N)`` transmission ``exp(-sum_k mu_k L_k)`` from every source ``(N, 2)`` [m] to every
         detector ``(n, 2)`` [m] (:meth:`optical_depth_pairs`)."""
         return np.exp(-self.optical_depth_pairs(detectors, sources))
-
-
-_KERNEL = []
-
-
-def _pairs_kernel():
-    """The compiled :func:`_pairs_depth` (numba is imported here, at the first shielded estimate: loading a
-    scenario builds a :class:`Shielding`, and numba's 0.4 s import is no part of ``formplan check``)."""
-    if not _KERNEL:
-        from numba import njit
-
-        _KERNEL.append(njit(cache=True, nogil=True)(_pairs_depth))
-    return _KERNEL[0]
-
-
-def _pairs_depth(p, q, hp, hq, m, box, mu_poly, circ, mu_circ, out):
-    """``out[i, j]`` = optical depth of the segment from source ``q[j]`` to detector ``p[i]``: Cyrus-Beck
-    over each convex obstacle's ``m`` edge lines (``hq``/``hp`` their values at the ends; an edge with
-    both ends outside it ends the test at once), the closed form for the discs ``circ`` ``(C, 3)``."""
-    n, nq, npoly, nc = p.shape[0], q.shape[0], box.shape[0], circ.shape[0]
-    for i in range(n):
-        bx, by = p[i, 0], p[i, 1]
-        for j in range(nq):
-            ax, ay = q[j, 0], q[j, 1]
-            dx, dy = bx - ax, by - ay
-            dd = dx * dx + dy * dy
-            if dd == 0.0:
-                continue
-            length = math.sqrt(dd)
-            x0, x1 = min(ax, bx), max(ax, bx)
-            y0, y1 = min(ay, by), max(ay, by)
-            tau = 0.0
-            for k in range(npoly):
-                if x1 < box[k, 0] or x0 > box[k, 1] or y1 < box[k, 2] or y0 > box[k, 3]:
-                    continue
-                t_lo, t_hi, crosses = 0.0, 1.0, True
-                for e in range(k * m, (k + 1) * m):
-                    ha, hb = hq[j, e], hp[i, e]
-                    if ha > 0.0 and hb > 0.0:
-                        crosses = False
-                        break
-                    den = ha - hb
-                    if den > 0.0:
-                        t_lo = max(t_lo, ha / den)
-                    elif den < 0.0:
-                        t_hi = min(t_hi, ha / den)
-                    elif ha > 0.0:          # parallel to the edge line and outside it
-                        crosses = False
-                        break
-                if crosses and t_hi > t_lo:
-                    tau += mu_poly[k] * (t_hi - t_lo) * length
-            for k in range(nc):
-                rx, ry, r = circ[k, 0] - ax, circ[k, 1] - ay, circ[k, 2]
-                tc = (rx * dx + ry * dy) / dd
-                half2 = (r * r - (rx * rx + ry * ry - tc * tc * dd)) / dd
-                if half2 > 0.0:
-                    half = math.sqrt(half2)
-                    f = min(tc + half, 1.0) - max(tc - half, 0.0)
-                    if f > 0.0:
-                        tau += mu_circ[k] * f * length
-            out[i, j] = tau
