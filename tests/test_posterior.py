@@ -271,7 +271,32 @@ def test_regularised_jitter_is_h_sigma_with_a_floor_and_clipped():
     out = _kernels.regularised_resample(theta, w, idx, np.ones((400, 4)), h, floor, lo, hi)
     sigma = np.sqrt(w @ (theta - w @ theta) ** 2)
     np.testing.assert_allclose(out - theta[idx], np.broadcast_to(np.maximum(h * sigma, floor), (400, 4)), rtol=1e-9)
-    clipped = _kernels.regularised_resample(theta, w, idx, np.full((400, 4), 50.0), h, floor, lo, theta.max(0))
-    np.testing.assert_array_equal(clipped, np.broadcast_to(theta.max(0), (400, 4)))
+    hi = theta.max(0)
+    step = np.maximum(h * sigma, floor) * 0.5                          # reflected at the upper bound
+    out = _kernels.regularised_resample(theta, w, idx, np.full((400, 4), 0.5), h, floor, lo, hi)
+    np.testing.assert_allclose(out, np.where(theta[idx] + step > hi, 2 * hi - theta[idx] - step, theta[idx] + step),
+                               rtol=1e-12)
+    far = _kernels.regularised_resample(theta, w, idx, np.full((400, 4), 1e6), h, floor, hi - 1.0, hi)
+    np.testing.assert_array_equal(far, np.broadcast_to(hi - 1.0, (400, 4)))   # past both bounds: clipped
     np.testing.assert_array_equal(_kernels.regularised_resample(theta, w, idx, np.zeros((1, 4)), 0.0, floor, lo, hi),
                                   theta[idx])
+
+
+def test_refocus_moves_a_cloud_collapsed_off_the_source_back_onto_it():
+    # readings round the source, then the cloud pushed 4 m off it and squeezed to a point (a filter that
+    # lost it): refocusing with every reading brings the estimate back within 1 m (the region it reports
+    # is too narrow to hold the source: the redraw is importance sampling with 4000 particles)
+    truth = RadiationField((SOURCE,), background=0.5)
+    pf = SourcePosterior(RadiationField(()), PosteriorSettings(BOUNDS, (1e7, 1e11), (0.0, 5.0), n_particles=1000,
+                                                              seed=4, min_jitter=(0.05, 0.05, 0.05, 0.25)))
+    rng = np.random.default_rng(9)
+    a = np.linspace(0, 2 * math.pi, 40, endpoint=False)
+    pos = np.concatenate([SHAPE + (22 + 8 * math.cos(t), 26 + 8 * math.sin(t)) for t in a])
+    counts = rng.poisson(truth.rate(pos)).astype(float)
+    pf.particles = np.tile([26.0, 26.0, math.log(3e8), 0.5], (1000, 1)) + rng.normal(0, 0.01, (1000, 4))
+    assert not pf.credible_region().contains(SOURCE.position)
+    pf.refocus(pos, counts, np.ones(len(counts)), centres=pos[np.argmax(counts)][None])
+    region = pf.credible_region()
+    assert np.linalg.norm(region.center - SOURCE.position) < 1.0 and region.radius < 1.5
+    np.testing.assert_array_equal(pf.log_weights, -math.log(1000))
+    assert np.all(pf.particles >= pf._lo) and np.all(pf.particles <= pf._hi)

@@ -54,6 +54,18 @@ JITTER_FLOOR = 0.05
 FIT_WINDOW = 30
 #: The heaviest particles whose fit to the recent readings is tried (the best of them counts).
 FIT_PARTICLES = 200
+#: Twice the log-likelihood ratio of "a source" (the best heaviest particle) against "background only",
+#: over every reading, below which the stopping rule waits: a cloud collapsed onto a background fluke
+#: is no localisation (about 5 sigma for the source's three extra parameters).
+MIN_EVIDENCE = 30.0
+#: Readings before the evidence is computed again when it fell short (it reads every reading so far).
+EVIDENCE_EVERY = 10
+#: Simulated replicates of every reading, and the standard deviations of their deviances, of the fit
+#: over every reading (:meth:`_Search.evidence`).
+FIT_REPLICATES = 40
+FIT_SIGMAS = 4.0
+#: Refocusings of the posterior (redrawn around itself) a misfit with strong evidence gets before a rebuild.
+MAX_REFOCUS = 4
 #: Rebuilds of the posterior before a misfit ends the search (the readings do not fit one source).
 MAX_REBUILDS = 3
 #: Readings per batch when the posterior is rebuilt from the prior.
@@ -266,7 +278,7 @@ class _Search:
             self.detectors = FaultyDetectors(self.detectors, corrupt, np.ones(self.n, bool))
         self.control = control.replace(hold_time=0.0)   # a leg starts moving at once
         self.records: dict[str, list] = {k: [] for k in "tpcdrmws"}
-        self.restarts, self.next_check = 0, 0
+        self.restarts, self.next_check, self.refocused, self.next_watch = 0, 0, 0, FIT_WINDOW
         self.dose = np.zeros(self.n)
         self.snapshots: list[tuple[float, np.ndarray, np.ndarray, Any]] = []
         self.legs: list[Leg] = []
@@ -358,6 +370,8 @@ class _Search:
                 break
             if stop_at < end:
                 continue
+            if self.localised_at is None and len(self.records["t"]) >= self.next_watch:
+                self.watch()
             hit = self.localised_at is None and self.region.radius <= s.stop_radius and self.consistent()
             if self.failure is not None:
                 go_on = False
@@ -398,16 +412,10 @@ class _Search:
         self.say("search", t_mid + 0.5 * w, s.time_budget)
         return True
 
-    def consistent(self) -> bool:
-        """Do the recent readings fit the posterior? The smallest Poisson deviance of the last
-        :data:`FIT_WINDOW` readings under the :data:`FIT_PARTICLES` heaviest particles, against the
-        chi-square bound ``dof + 4 sqrt(2 dof)``. When they do not, the cloud collapsed onto a wrong place (the filter's
-        particles cannot recover from that alone): the posterior is rebuilt from the prior with every
-        reading so far, and the stopping rule waits :data:`FIT_WINDOW` readings. After
-        :data:`MAX_REBUILDS` rebuilds a misfit ends the search: the readings do not fit one source."""
+    def misfit(self) -> tuple[float, int]:
+        """The smallest Poisson deviance of the last :data:`FIT_WINDOW` readings under the
+        :data:`FIT_PARTICLES` heaviest particles, and its degrees of freedom (the readings counted)."""
         rec = self.records
-        if len(rec["t"]) < self.next_check:
-            return False   # the rebuilt posterior has not seen enough new readings yet
         k = min(FIT_WINDOW, len(rec["t"]))
         p = np.concatenate(rec["p"][-k:])
         c = np.concatenate(rec["c"][-k:])
@@ -419,9 +427,38 @@ class _Search:
         cc = c[ok, None]
         dev = 2.0 * float(np.min(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0)
                                         - (cc - lam), axis=0)))
-        dof = int(ok.sum())
-        if dev <= dof + 4.0 * math.sqrt(2.0 * dof):
+        return dev, int(ok.sum())
+
+    @staticmethod
+    def _fits(dev: float, dof: int) -> bool:
+        """A deviance within the chi-square bound ``dof + 4 sqrt(2 dof)``."""
+        return dev <= dof + 4.0 * math.sqrt(2.0 * dof)
+
+    def consistent(self) -> bool:
+        """Do the recent readings fit the posterior? The smallest Poisson deviance of the last
+        :data:`FIT_WINDOW` readings under the :data:`FIT_PARTICLES` heaviest particles, against the
+        chi-square bound ``dof + 4 sqrt(2 dof)``. When they do not, the cloud collapsed onto a wrong place (the filter's
+        particles cannot recover from that alone): the posterior is rebuilt from the prior with every
+        reading so far, and the stopping rule waits :data:`FIT_WINDOW` readings. After
+        :data:`MAX_REBUILDS` rebuilds a misfit ends the search: the readings do not fit one source.
+        Before the fit, the :meth:`evidence` for a source must reach :data:`MIN_EVIDENCE`, and the
+        estimate must fit every reading so far (:meth:`evidence`) as well as the last ones; a misfit
+        then first :meth:`refocus`-es the cloud (at most :data:`MAX_REFOCUS` times), and only then
+        rebuilds it."""
+        rec = self.records
+        if len(rec["t"]) < self.next_check:
+            return False   # the rebuilt posterior has not seen enough new readings yet
+        evidence, fits_all = self.evidence()
+        if evidence < MIN_EVIDENCE:
+            self.next_check = len(rec["t"]) + EVIDENCE_EVERY
+            return False   # no detection behind the estimate yet
+        dev, dof = self.misfit()
+        if fits_all and self._fits(dev, dof):
             return True
+        if self.refocused < MAX_REFOCUS:
+            self.refocus()
+            self.next_check = len(rec["t"]) + EVIDENCE_EVERY
+            return False
         if self.restarts >= MAX_REBUILDS:
             self.failure = (f"the readings do not fit one source (Poisson deviance {dev:.0f} for {dof} readings "
                             f"after {self.restarts} rebuilds of the posterior): more than one source, or a model error")
@@ -429,6 +466,101 @@ class _Search:
         self.rebuild()
         self.next_check = len(rec["t"]) + FIT_WINDOW
         return False
+
+    def evidence(self) -> tuple[float, bool]:
+        """How the best of the :data:`FIT_PARTICLES` heaviest particles (by the likelihood of every
+        reading so far) explains the readings: twice its log-likelihood ratio against background alone
+        (its rate the readings' mean), how strongly the readings say there is a source at all; and
+        whether its Poisson deviance over every reading is within :data:`FIT_SIGMAS` standard
+        deviations of the deviances of readings simulated from it (:data:`FIT_REPLICATES` replicates,
+        a parametric bootstrap: low counts make the chi-square bound wrong over thousands of readings).
+        The recent readings' fit (:meth:`misfit`) cannot tell either: far from the source every
+        particle fits them, and a cloud that never explained the source's readings fits them too."""
+        rec = self.records
+        p = np.concatenate(rec["p"])
+        c = np.concatenate(rec["c"])
+        w = np.repeat(np.asarray(rec["w"], float), self.n)
+        ok = np.isfinite(c) & ~np.concatenate(rec["s"])
+        if not ok.any():
+            return 0.0, False
+        p, c, w = p[ok], c[ok], w[ok]
+        post = self.posterior
+        top = post.particles[np.argsort(post.log_weights)[::-1][:FIT_PARTICLES]]
+        lam = np.maximum(post.expected_counts(p, 1.0, particles=top) * w[:, None], 1e-300)   # (rows, k)
+        ll = np.sum(np.where(c[:, None] > 0, c[:, None] * np.log(lam), 0.0) - lam, axis=0)
+        j = int(np.argmax(ll))
+        b = max(float(c.sum() / w.sum()), 1e-300)                                          # background's MLE
+        ll0 = float(np.sum(np.where(c > 0, c * np.log(b * w), 0.0) - b * w))
+        lam_j = lam[:, j]
+
+        def deviance(k: np.ndarray) -> np.ndarray:
+            return 2.0 * np.sum(np.where(k > 0, k * np.log(np.maximum(k, 1e-300) / lam_j[:, None]), 0.0)
+                                - (k - lam_j[:, None]), axis=0)
+
+        sim = deviance(np.random.default_rng(len(c)).poisson(lam_j[:, None], (len(c), FIT_REPLICATES)).astype(float))
+        fits = float(deviance(c[:, None])[0]) <= float(sim.mean() + FIT_SIGMAS * sim.std())
+        return 2.0 * (float(ll[j]) - ll0), fits
+
+    def refocus(self) -> None:
+        """The cloud redrawn with every reading so far, around itself and the :meth:`hot_spots`
+        (:meth:`~formplan.sensing.SourcePosterior.refocus`): a misfit while the readings show a source
+        means the cloud is too narrow to hold the place that fits, or missed the source when it showed."""
+        rec = self.records
+        self.refocused += 1
+        self.posterior.refocus(np.concatenate(rec["p"]), np.concatenate(rec["c"]),
+                               np.repeat(np.asarray(rec["w"], float), self.n), np.concatenate(rec["s"]),
+                               centres=self.hot_spots())
+        self.region = self.posterior.credible_region(self.settings.level)
+        self.rerecord()
+
+    def rerecord(self) -> None:
+        """The last reading's record holds the estimate after the posterior was redrawn."""
+        if self.records["r"]:
+            self.records["r"][-1], self.records["m"][-1] = self.region.radius, self.region.center
+
+    def hot_spots(self, k: int = 3, z_min: float = 5.0, apart: float = 5.0) -> np.ndarray:
+        """``(<= k, 2)`` where the counts stood highest above the background (the readings' mean rate):
+        the positions of the largest ``(c - B w) / sqrt(B w + 1)`` of at least ``z_min``, ``apart`` [m]
+        from each other."""
+        rec = self.records
+        p, c = np.concatenate(rec["p"]), np.concatenate(rec["c"])
+        w = np.repeat(np.asarray(rec["w"], float), self.n)
+        ok = np.isfinite(c)
+        p, c, w = p[ok], c[ok], w[ok]
+        if not len(c):
+            return np.zeros((0, 2))
+        b = float(np.median(c / w))   # the background: most readings see nothing else
+        z = (c - b * w) / np.sqrt(b * w + 1.0)
+        out: list[np.ndarray] = []
+        for i in np.argsort(z)[::-1]:
+            if z[i] < z_min or len(out) == k:
+                break
+            if all(np.linalg.norm(p[i] - q) >= apart for q in out):
+                out.append(p[i])
+        return np.array(out).reshape(-1, 2)
+
+    def watch(self) -> None:
+        """Every :data:`FIT_WINDOW` readings before the source is located: when the last readings show a
+        source (background alone misfits them) and the cloud's heaviest particles misfit them too, the
+        cloud missed the source when it showed (early readings that fit a ring of places, resampled onto
+        the wrong part of it): it is :meth:`refocus`-ed (within the :data:`MAX_REFOCUS` budget)."""
+        rec = self.records
+        self.next_watch = len(rec["t"]) + FIT_WINDOW
+        if self.refocused >= MAX_REFOCUS:
+            return
+        k = min(FIT_WINDOW, len(rec["t"]))
+        c = np.concatenate(rec["c"][-k:])
+        w = np.repeat(np.asarray(rec["w"][-k:], float), self.n)
+        ok = np.isfinite(c) & ~np.concatenate(rec["s"][-k:])
+        cc, ww = c[ok], w[ok]
+        allc = np.concatenate(rec["c"])
+        b = max(float(np.nanmedian(allc / np.repeat(np.asarray(rec["w"], float), self.n))), 1e-3)
+        lam = b * ww
+        null = 2.0 * float(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0) - (cc - lam)))
+        if self._fits(null, int(ok.sum())):
+            return   # nothing but background lately
+        if not self._fits(*self.misfit()):
+            self.refocus()
 
     def rebuild(self) -> None:
         """A fresh posterior from the prior, updated with every reading so far in batches."""
@@ -444,6 +576,8 @@ class _Search:
                                       np.concatenate([rec["c"][j] for j in rows]), float(w),
                                       saturated=np.concatenate([rec["s"][j] for j in rows]))
         self.region = self.posterior.credible_region(s.level)
+        self.next_watch = len(rec["t"]) + FIT_WINDOW
+        self.rerecord()
 
     def arrive(self, timed, path: np.ndarray, t_leg: float) -> None:
         """Where the leg ended: a sample of the verified path (its end pose when it was driven whole)."""

@@ -210,8 +210,10 @@ def systematic_indices(w, u0, k):
 @njit(cache=True, nogil=True, error_model="numpy")
 def regularised_resample(theta, w, idx, noise, h, floor, lo, hi):
     """``theta[idx]`` jittered by ``noise`` ``(N, d)`` (standard normal) times ``max(h sigma, floor)``,
-    ``sigma`` the weighted standard deviation of each coordinate of ``theta`` under ``w``, clipped
-    into ``[lo, hi]``; without jitter (``h = 0``) the rows as drawn."""
+    ``sigma`` the weighted standard deviation of each coordinate of ``theta`` under ``w``, reflected
+    at the bounds ``[lo, hi]`` (then clipped, for a step longer than the interval); without jitter
+    (``h = 0``) the rows as drawn. Reflection, not clipping: a clipped kernel piles particles onto the
+    bounds, and a cloud on a corner of the map with the weakest strength explains "nothing seen"."""
     n, d = theta.shape
     out = np.empty((idx.shape[0], d))
     scale = np.zeros(d)
@@ -228,6 +230,11 @@ def regularised_resample(theta, w, idx, noise, h, floor, lo, hi):
         for c in range(d):
             x = theta[idx[r], c]
             if h > 0.0:
-                x = min(max(x + noise[r, c] * scale[c], lo[c]), hi[c])
+                x = x + noise[r, c] * scale[c]
+                if x < lo[c]:
+                    x = 2.0 * lo[c] - x
+                elif x > hi[c]:
+                    x = 2.0 * hi[c] - x
+                x = min(max(x, lo[c]), hi[c])
             out[r, c] = x
     return out

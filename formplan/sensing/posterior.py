@@ -29,11 +29,12 @@ below ``resample_threshold N`` the particles are resampled systematically (one u
 of ``jitter h sigma`` (at least ``min_jitter``), ``sigma`` the posterior's standard deviation of that
 coordinate and ``h = (4 / ((d + 2) N))^(1 / (d + 4))``, ``d = 4``, the Gaussian kernel's optimal
 bandwidth (Silverman; Musso, Oudjane & Le Gland, "Improving regularised particle filters", 2001), then
-clipped into the prior's support. A reading so informative that a single Bayes step would leave fewer
-than ``resample_threshold N`` effective particles (early on, a prior of 100 m x 100 m against a robot
-next to the source) is applied in stages, progressive correction: the likelihood raised to the largest
-power ``e`` that keeps the ESS at the threshold (bisection), resample and jitter, then the rest of the
-power, at most ``max_stages`` times. The stages' powers sum to 1, so the target is Bayes' rule; what
+reflected into the prior's support (clipping would pile particles onto its bounds). A reading so
+informative that a single Bayes step would leave fewer than ``resample_threshold N`` effective
+particles (early on, a prior of 100 m x 100 m against a robot next to the source) is applied in
+stages, progressive correction: the likelihood raised to the largest power ``e`` that keeps the ESS
+at the threshold (bisection), resample and jitter, then the rest of the power, at most
+``max_stages`` times. The stages' powers sum to 1, so the target is Bayes' rule; what
 changes is that the jitter gets to move particles towards the peak before the weights collapse onto one
 particle. This is the filter of Ristic et al. (2017, *Sensors* 17:918) for one source, without their
 Rényi-divergence search.
@@ -47,6 +48,7 @@ The 95 % credible region
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -56,6 +58,8 @@ from scipy.special import gammainc
 from formplan.sensing.radiation import MAX_STRENGTH, RadiationError, RadiationField
 
 _DIM = 4   # x, y, log S, B
+#: Most tempering stages of a :meth:`SourcePosterior.refocus` (each reads every reading near the cloud).
+REFOCUS_STAGES = 20
 #: The compiled likelihood's obstacle arguments for an unshielded field (none).
 _NO_OBSTACLES = (np.zeros((2, 0)), np.zeros(0), 1, np.zeros((0, 4)), np.zeros((0, 1, 2)), np.zeros(0),
                  np.zeros((0, 3)), np.zeros(0))
@@ -314,6 +318,94 @@ class SourcePosterior:
             if remaining <= 0.0:
                 break
         return resampled
+
+    def refocus(self, positions: np.ndarray, counts: np.ndarray, dt: np.ndarray, saturated: np.ndarray | None = None,
+                centres: np.ndarray | None = None, factor: int = 4,
+                spread: tuple[float, float, float] = (2.0, 2.0, 1.0), centre_spread: float = 5.0,
+                min_signal: float = 0.05) -> None:
+        """Redraw the cloud with every reading so far, around itself and around ``centres``: for a cloud
+        narrower than its readings allow (a sharp likelihood, such as a source inside a water tank seen
+        through a few decimetres of water, that the jitter cannot resolve), or one that missed the
+        source when it first showed (``centres`` where the counts were high).
+
+        ``factor N`` particles are drawn from a mixture of Gaussians: one around the posterior mean, its
+        covariance 4 times the posterior's plus ``spread²`` on the diagonal (``x [m], y [m], log S``; the
+        background's floor is a quarter of its prior range), and one per row of ``centres`` ``(k, 2)``
+        [m] (position sd ``centre_spread``, log-strength sd half the prior's range, the background as
+        the cloud's), all with equal weight. Particles outside the prior's support are dropped (and more drawn), the
+        rest weighted by prior / proposal (importance sampling: valid where the proposal covers the
+        posterior). The readings where no proposal particle (a sample of 500) predicts ``min_signal``
+        source counts are the same for every particle but for the background: they enter as the exact
+        background term ``C log B - B T`` (``C`` their counts, ``T`` their counting time). The others
+        are applied by :meth:`update`, tempered in at most :data:`REFOCUS_STAGES` stages. The result is
+        resampled down to ``N`` particles.
+
+        Parameters
+        ----------
+        positions:
+            ``(m, 2)`` every reading's detector position [m].
+        counts:
+            ``(m,)`` the counts (NaN where lost: skipped).
+        dt:
+            ``(m,)`` each reading's counting time [s].
+        saturated:
+            ``(m,)`` censored readings (:meth:`update`).
+        centres:
+            ``(k, 2)`` further places to draw around [m].
+        """
+        p = np.asarray(positions, float).reshape(-1, 2)
+        c = np.asarray(counts, float).reshape(-1)
+        t = np.broadcast_to(np.asarray(dt, float), c.shape)
+        sat = np.zeros(len(c), bool) if saturated is None else np.asarray(saturated, bool).reshape(-1)
+        ok = np.isfinite(c)
+        p, c, t, sat = p[ok], c[ok], t[ok], sat[ok]
+        n = self.settings.n_particles
+        w = self.weights
+        m = w @ self.particles
+        d = self.particles - m
+        floor = np.array([*spread, 0.25 * (self._hi[3] - self._lo[3])], float)
+        means = [m]
+        covs = [4.0 * (d * w[:, None]).T @ d + np.diag(floor ** 2)]
+        for q in np.asarray(centres if centres is not None else np.zeros((0, 2)), float).reshape(-1, 2):
+            means.append(np.array([q[0], q[1], m[2], m[3]]))
+            covs.append(np.diag([centre_spread ** 2, centre_spread ** 2, (0.5 * (self._hi[2] - self._lo[2])) ** 2,
+                                 covs[0][3, 3]]))
+        chols = [np.linalg.cholesky(cv) for cv in covs]
+        k = len(means)
+        want, x = int(factor) * n, np.zeros((0, _DIM))
+        for _ in range(8):   # draw until the prior's support holds enough (a broad cloud spills over it)
+            which = self.rng.integers(k, size=want)
+            z = self.rng.standard_normal((want, _DIM))
+            y = np.empty_like(z)
+            for j in range(k):   # a handful of components
+                y[which == j] = means[j] + z[which == j] @ chols[j].T
+            x = np.concatenate([x, y[np.all((y >= self._lo) & (y <= self._hi), axis=1)]])[:want]
+            if len(x) == want:
+                break
+        if len(x) < n:
+            return   # the proposal lies outside the prior: keep the cloud
+        logq = np.empty((k, len(x)))
+        for j in range(k):
+            u = np.linalg.solve(chols[j], (x - means[j]).T)
+            logq[j] = -0.5 * np.einsum("ij,ij->j", u, u) - np.log(np.diag(chols[j])).sum()
+        top = logq.max(axis=0)
+        logq = top + np.log(np.exp(logq - top).sum(axis=0))
+        sub = x[self.rng.choice(len(x), min(500, len(x)), replace=False)]
+        signal = (self.expected_counts(p, 1.0, particles=sub) - sub[:, 3]) * t[:, None]     # (m, 500)
+        near = np.max(signal, axis=1) > min_signal
+        far = ~near & ~sat
+        b = np.maximum(x[:, 3], 1e-300)
+        lw = -logq + float(c[far].sum()) * np.log(b) - float(t[far].sum()) * x[:, 3]
+        big = SourcePosterior(self.field, dataclasses.replace(self.settings, n_particles=len(x),
+                                                              max_stages=min(self.settings.max_stages, REFOCUS_STAGES)))
+        big.rng = self.rng
+        big.particles, big.log_weights = x, _normalised(lw)
+        for dt_k in np.unique(t[near]):
+            rows = near & (t == dt_k)
+            big.update(p[rows], c[rows], float(dt_k), saturated=sat[rows])
+        self.particles = big.draw(n)
+        self.log_weights = np.full(n, -math.log(n))
+        self.n_resamples += 1
 
     def _log_likelihood(self, p: np.ndarray, c: np.ndarray, cens: np.ndarray, dt: float) -> np.ndarray:
         """``(N,)`` log-likelihood of readings ``c`` ``(m,)`` at ``p`` ``(m, 2)`` (censored where ``cens``).
