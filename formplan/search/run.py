@@ -64,6 +64,11 @@ EVIDENCE_EVERY = 10
 #: over every reading (:meth:`_Search.evidence`).
 FIT_REPLICATES = 40
 FIT_SIGMAS = 4.0
+#: ... plus this share of the evidence: near a strong source a particle a few centimetres off has a
+#: deviance thousands above the bootstrap's yet explains 99 % of the signal; an estimate that misses the
+#: source's readings has an excess as large as its evidence. (Measured: 0.7 % and less on a located
+#: source behind a wall; 100 % and more on clouds that never explained a tank's counts.)
+FIT_SHARE = 0.05
 #: Refocusings of the posterior (redrawn around itself) a misfit with strong evidence gets before a rebuild.
 MAX_REFOCUS = 4
 #: Rebuilds of the posterior before a misfit ends the search (the readings do not fit one source).
@@ -471,9 +476,10 @@ class _Search:
         """How the best of the :data:`FIT_PARTICLES` heaviest particles (by the likelihood of every
         reading so far) explains the readings: twice its log-likelihood ratio against background alone
         (its rate the readings' mean), how strongly the readings say there is a source at all; and
-        whether its Poisson deviance over every reading is within :data:`FIT_SIGMAS` standard
-        deviations of the deviances of readings simulated from it (:data:`FIT_REPLICATES` replicates,
-        a parametric bootstrap: low counts make the chi-square bound wrong over thousands of readings).
+        whether its Poisson deviance over every reading exceeds the mean deviance of readings simulated
+        from it (:data:`FIT_REPLICATES` replicates, a parametric bootstrap: low counts make the
+        chi-square bound wrong over thousands of readings) by at most :data:`FIT_SIGMAS` of their
+        standard deviations plus :data:`FIT_SHARE` of the evidence.
         The recent readings' fit (:meth:`misfit`) cannot tell either: far from the source every
         particle fits them, and a cloud that never explained the source's readings fits them too."""
         rec = self.records
@@ -498,8 +504,9 @@ class _Search:
                                 - (k - lam_j[:, None]), axis=0)
 
         sim = deviance(np.random.default_rng(len(c)).poisson(lam_j[:, None], (len(c), FIT_REPLICATES)).astype(float))
-        fits = float(deviance(c[:, None])[0]) <= float(sim.mean() + FIT_SIGMAS * sim.std())
-        return 2.0 * (float(ll[j]) - ll0), fits
+        evidence = 2.0 * (float(ll[j]) - ll0)
+        excess = float(deviance(c[:, None])[0]) - float(sim.mean())
+        return evidence, excess <= FIT_SIGMAS * float(sim.std()) + FIT_SHARE * max(evidence, 0.0)
 
     def refocus(self) -> None:
         """The cloud redrawn with every reading so far, around itself and the :meth:`hot_spots`
