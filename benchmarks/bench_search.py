@@ -17,6 +17,7 @@ robot-obstacle clearance (contact-free when positive) and the kinds of failure.
 
     python benchmarks/bench_search.py                      # 32 placements, both strategies, 2 workers
     python benchmarks/bench_search.py --placements 8 --workers 1 --json out.json
+    python benchmarks/bench_search.py --only 6 7 8 24 25 26 --strategies information   # the in-tank ones
 """
 
 from __future__ import annotations
@@ -144,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--strategies", nargs="+", default=["information", "lawnmower"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", type=int, nargs="+", metavar="K",
+                    help="run only these placements (numbered as in the full run, so the same sources)")
     ap.add_argument("--json", metavar="FILE", help="write every run's figures here")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -152,8 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     for k in range(args.placements):
         doc = docs[k % len(docs)]
         kind = KINDS[(k // len(docs)) % len(KINDS)]
-        placed = place(doc, kind, rng)
-        jobs += [(k, kind, s, placed) for s in args.strategies]
+        placed = place(doc, kind, rng)   # every placement is drawn, so --only keeps the same sources
+        if args.only is None or k in args.only:
+            jobs += [(k, kind, s, placed) for s in args.strategies]
     t0 = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -165,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float) + "\n")
-    print(f"{args.placements} placements on {len(docs)} plants, {len(rows)} searches in {wall:.0f} s wall")
+    n_placed = len({r["placement"] for r in rows})
+    print(f"{n_placed} placements on {len(docs)} plants, {len(rows)} searches in {wall:.0f} s wall")
     by = {s: [r for r in rows if r["strategy"] == s] for s in args.strategies}
     med = {}
     for s, rs in by.items():
