@@ -465,8 +465,10 @@ class _Search:
             self.next_check = len(rec["t"]) + EVIDENCE_EVERY
             return False
         if self.restarts >= MAX_REBUILDS:
-            self.failure = (f"the readings do not fit one source (Poisson deviance {dev:.0f} for {dof} readings "
-                            f"after {self.restarts} rebuilds of the posterior): more than one source, or a model error")
+            which = (f"Poisson deviance {dev:.0f} for the last {dof} readings" if fits_all else
+                     "the estimate misfits the readings taken so far")
+            self.failure = (f"the readings do not fit one source ({which}, after {self.restarts} rebuilds of the "
+                            "posterior): more than one source, or a model error")
             return False
         self.rebuild()
         self.next_check = len(rec["t"]) + FIT_WINDOW
@@ -510,8 +512,8 @@ class _Search:
 
     def refocus(self) -> None:
         """The cloud redrawn with every reading so far, around itself and the :meth:`hot_spots`
-        (:meth:`~formplan.sensing.SourcePosterior.refocus`): a misfit while the readings show a source
-        means the cloud is too narrow to hold the place that fits, or missed the source when it showed."""
+        (:meth:`~formplan.sensing.SourcePosterior.refocus`): a misfit means the cloud is too narrow to
+        hold the place that fits, or missed the source when it showed."""
         rec = self.records
         self.refocused += 1
         self.posterior.refocus(np.concatenate(rec["p"]), np.concatenate(rec["c"]),
@@ -547,26 +549,12 @@ class _Search:
         return np.array(out).reshape(-1, 2)
 
     def watch(self) -> None:
-        """Every :data:`FIT_WINDOW` readings before the source is located: when the last readings show a
-        source (background alone misfits them) and the cloud's heaviest particles misfit them too, the
-        cloud missed the source when it showed (early readings that fit a ring of places, resampled onto
-        the wrong part of it): it is :meth:`refocus`-ed (within the :data:`MAX_REFOCUS` budget)."""
-        rec = self.records
-        self.next_watch = len(rec["t"]) + FIT_WINDOW
-        if self.refocused >= MAX_REFOCUS:
-            return
-        k = min(FIT_WINDOW, len(rec["t"]))
-        c = np.concatenate(rec["c"][-k:])
-        w = np.repeat(np.asarray(rec["w"][-k:], float), self.n)
-        ok = np.isfinite(c) & ~np.concatenate(rec["s"][-k:])
-        cc, ww = c[ok], w[ok]
-        allc = np.concatenate(rec["c"])
-        b = max(float(np.nanmedian(allc / np.repeat(np.asarray(rec["w"], float), self.n))), 1e-3)
-        lam = b * ww
-        null = 2.0 * float(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0) - (cc - lam)))
-        if self._fits(null, int(ok.sum())):
-            return   # nothing but background lately
-        if not self._fits(*self.misfit()):
+        """Every :data:`FIT_WINDOW` readings before the source is located: when the cloud's heaviest
+        particles misfit the last readings (:meth:`misfit`), the cloud missed the source when it showed
+        (early readings that fit a ring of places, resampled onto the wrong part of it) and jitter
+        alone will not bring it back: it is :meth:`refocus`-ed (within the :data:`MAX_REFOCUS` budget)."""
+        self.next_watch = len(self.records["t"]) + FIT_WINDOW
+        if self.refocused < MAX_REFOCUS and not self._fits(*self.misfit()):
             self.refocus()
 
     def rebuild(self) -> None:
