@@ -300,3 +300,27 @@ def test_refocus_moves_a_cloud_collapsed_off_the_source_back_onto_it():
     assert np.linalg.norm(region.center - SOURCE.position) < 1.0 and region.radius < 1.5
     np.testing.assert_array_equal(pf.log_weights, -math.log(1000))
     assert np.all(pf.particles >= pf._lo) and np.all(pf.particles <= pf._hi)
+
+
+def test_refocus_without_readings_redraws_the_prior():
+    # importance weights prior / proposal: with no readings the redraw is the prior (uniform over the
+    # 40 m box, log-uniform strength), however the proposal leans (here a cloud at (34, 34))
+    pf = SourcePosterior(RadiationField(()), PosteriorSettings(BOUNDS, (1e7, 1e11), (0.0, 5.0), n_particles=4000,
+                                                              seed=2))
+    pf.particles = np.tile([34.0, 34.0, math.log(1e10), 4.0], (4000, 1))
+    pf.refocus(np.zeros((0, 2)), np.zeros(0), np.zeros(0), spread=(25.0, 25.0, 3.0))
+    x = pf.particles
+    np.testing.assert_allclose(x[:, :2].mean(axis=0), [20.0, 20.0], atol=1.5)   # the proposal's mean is 34
+    np.testing.assert_allclose(x[:, :2].std(axis=0), 40 / math.sqrt(12), rtol=0.15)
+    assert abs(x[:, 2].mean() - 0.5 * (math.log(1e7) + math.log(1e11))) < 0.5
+
+
+def test_refocus_far_readings_weigh_the_background_exactly():
+    # readings where no particle predicts source counts (strengths below 1e4 Bq) enter as C log B - B T:
+    # the background's posterior is Gamma(C + 1, T) on the prior's [0, 5], mean (C + 1) / T
+    pf = SourcePosterior(RadiationField(()), PosteriorSettings(BOUNDS, (1e3, 1e4), (0.0, 5.0), n_particles=2000,
+                                                              seed=3))
+    pos = np.random.default_rng(0).uniform(0, 40, (300, 2))
+    counts = np.random.default_rng(1).poisson(0.8 * 2.0, 300).astype(float)    # 2 s readings at 0.8 counts/s
+    pf.refocus(pos, counts, np.full(300, 2.0))
+    assert pf.mean_background == pytest.approx((counts.sum() + 1) / 600.0, rel=0.03)

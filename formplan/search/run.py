@@ -69,7 +69,8 @@ FIT_SIGMAS = 4.0
 #: source's readings has an excess as large as its evidence. (Measured: 0.7 % and less on a located
 #: source behind a wall; 100 % and more on clouds that never explained a tank's counts.)
 FIT_SHARE = 0.05
-#: Refocusings of the posterior (redrawn around itself) a misfit with strong evidence gets before a rebuild.
+#: Refocusings of the posterior (redrawn around itself and the hot spots) in a search; the stopping
+#: rule's misfits get them before a rebuild.
 MAX_REFOCUS = 4
 #: Rebuilds of the posterior before a misfit ends the search (the readings do not fit one source).
 MAX_REBUILDS = 3
@@ -235,6 +236,12 @@ def run_search(scenario, seed: int | None = None, strategy: str | None = None,
         raise ScenarioError(f"unknown strategy {strategy!r}; expected information or lawnmower", "search.strategy")
     return _Search(scenario, strategy, scenario.planner.seed if seed is None else int(seed),
                    progress or (lambda stage, value=0.0, total=None: None), plan_kwargs or {}).run()
+
+
+def _deviance(c: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Poisson deviance ``2 sum(c log(c / lam) - (c - lam))`` of counts ``c`` ``(m, k)`` under rates ``lam``
+    ``(m, k)`` (broadcast), summed over the rows: ``(k,)``."""
+    return 2.0 * np.sum(np.where(c > 0, c * np.log(np.maximum(c, 1e-300) / lam), 0.0) - (c - lam), axis=0)
 
 
 class _Search:
@@ -417,22 +424,26 @@ class _Search:
         self.say("search", t_mid + 0.5 * w, s.time_budget)
         return True
 
+    def rows(self, last: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every robot's reading of the last ``last`` steps (default: all) as rows: positions ``(m, 2)``,
+        counts ``(m,)`` (NaN where lost), counting times ``(m,)`` and saturation flags ``(m,)``."""
+        rec = self.records
+        k = len(rec["t"]) if last is None else min(last, len(rec["t"]))
+        return (np.concatenate(rec["p"][-k:]), np.concatenate(rec["c"][-k:]),
+                np.repeat(np.asarray(rec["w"][-k:], float), self.n), np.concatenate(rec["s"][-k:]))
+
+    def heaviest(self) -> np.ndarray:
+        """The :data:`FIT_PARTICLES` heaviest particles ``(k, 4)``."""
+        post = self.posterior
+        return post.particles[np.argsort(post.log_weights)[::-1][:FIT_PARTICLES]]
+
     def misfit(self) -> tuple[float, int]:
         """The smallest Poisson deviance of the last :data:`FIT_WINDOW` readings under the
         :data:`FIT_PARTICLES` heaviest particles, and its degrees of freedom (the readings counted)."""
-        rec = self.records
-        k = min(FIT_WINDOW, len(rec["t"]))
-        p = np.concatenate(rec["p"][-k:])
-        c = np.concatenate(rec["c"][-k:])
-        w = np.repeat(np.asarray(rec["w"][-k:], float), self.n)
-        ok = np.isfinite(c) & ~np.concatenate(rec["s"][-k:])
-        post = self.posterior
-        top = post.particles[np.argsort(post.log_weights)[::-1][:FIT_PARTICLES]]
-        lam = np.maximum(post.expected_counts(p[ok], 1.0, particles=top) * w[ok, None], 1e-300)   # (rows, k)
-        cc = c[ok, None]
-        dev = 2.0 * float(np.min(np.sum(np.where(cc > 0, cc * np.log(np.maximum(cc, 1e-300) / lam), 0.0)
-                                        - (cc - lam), axis=0)))
-        return dev, int(ok.sum())
+        p, c, w, sat = self.rows(FIT_WINDOW)
+        ok = np.isfinite(c) & ~sat
+        lam = np.maximum(self.posterior.expected_counts(p[ok], 1.0, particles=self.heaviest()) * w[ok, None], 1e-300)
+        return float(np.min(_deviance(c[ok, None], lam))), int(ok.sum())
 
     @staticmethod
     def _fits(dev: float, dof: int) -> bool:
@@ -440,16 +451,13 @@ class _Search:
         return dev <= dof + 4.0 * math.sqrt(2.0 * dof)
 
     def consistent(self) -> bool:
-        """Do the recent readings fit the posterior? The smallest Poisson deviance of the last
-        :data:`FIT_WINDOW` readings under the :data:`FIT_PARTICLES` heaviest particles, against the
-        chi-square bound ``dof + 4 sqrt(2 dof)``. When they do not, the cloud collapsed onto a wrong place (the filter's
-        particles cannot recover from that alone): the posterior is rebuilt from the prior with every
-        reading so far, and the stopping rule waits :data:`FIT_WINDOW` readings. After
-        :data:`MAX_REBUILDS` rebuilds a misfit ends the search: the readings do not fit one source.
-        Before the fit, the :meth:`evidence` for a source must reach :data:`MIN_EVIDENCE`, and the
-        estimate must fit every reading so far (:meth:`evidence`) as well as the last ones; a misfit
-        then first :meth:`refocus`-es the cloud (at most :data:`MAX_REFOCUS` times), and only then
-        rebuilds it."""
+        """May the stopping rule hold? The :meth:`evidence` for a source must reach
+        :data:`MIN_EVIDENCE`, the estimate must fit every reading so far (:meth:`evidence`) and the last
+        :data:`FIT_WINDOW` (:meth:`misfit` within ``dof + 4 sqrt(2 dof)``). A misfit means the cloud
+        collapsed onto a wrong place or too narrowly: it is :meth:`refocus`-ed (within the
+        :data:`MAX_REFOCUS` budget), then rebuilt from the prior with every reading so far, the
+        stopping rule waiting :data:`FIT_WINDOW` readings. After :data:`MAX_REBUILDS` rebuilds a misfit
+        ends the search: the readings do not fit one source."""
         rec = self.records
         if len(rec["t"]) < self.next_check:
             return False   # the rebuilt posterior has not seen enough new readings yet
@@ -470,8 +478,7 @@ class _Search:
             self.failure = (f"the readings do not fit one source ({which}, after {self.restarts} rebuilds of the "
                             "posterior): more than one source, or a model error")
             return False
-        self.rebuild()
-        self.next_check = len(rec["t"]) + FIT_WINDOW
+        self.rebuild()   # (it makes the stopping rule wait FIT_WINDOW readings)
         return False
 
     def evidence(self) -> tuple[float, bool]:
@@ -484,41 +491,28 @@ class _Search:
         standard deviations plus :data:`FIT_SHARE` of the evidence.
         The recent readings' fit (:meth:`misfit`) cannot tell either: far from the source every
         particle fits them, and a cloud that never explained the source's readings fits them too."""
-        rec = self.records
-        p = np.concatenate(rec["p"])
-        c = np.concatenate(rec["c"])
-        w = np.repeat(np.asarray(rec["w"], float), self.n)
-        ok = np.isfinite(c) & ~np.concatenate(rec["s"])
+        p, c, w, sat = self.rows()
+        ok = np.isfinite(c) & ~sat
         if not ok.any():
             return 0.0, False
         p, c, w = p[ok], c[ok], w[ok]
-        post = self.posterior
-        top = post.particles[np.argsort(post.log_weights)[::-1][:FIT_PARTICLES]]
-        lam = np.maximum(post.expected_counts(p, 1.0, particles=top) * w[:, None], 1e-300)   # (rows, k)
-        ll = np.sum(np.where(c[:, None] > 0, c[:, None] * np.log(lam), 0.0) - lam, axis=0)
+        lam = np.maximum(self.posterior.expected_counts(p, 1.0, particles=self.heaviest()) * w[:, None], 1e-300)
+        ll = np.sum(np.where(c[:, None] > 0, c[:, None] * np.log(lam), 0.0) - lam, axis=0)   # (k,)
         j = int(np.argmax(ll))
         b = max(float(c.sum() / w.sum()), 1e-300)                                          # background's MLE
         ll0 = float(np.sum(np.where(c > 0, c * np.log(b * w), 0.0) - b * w))
-        lam_j = lam[:, j]
-
-        def deviance(k: np.ndarray) -> np.ndarray:
-            return 2.0 * np.sum(np.where(k > 0, k * np.log(np.maximum(k, 1e-300) / lam_j[:, None]), 0.0)
-                                - (k - lam_j[:, None]), axis=0)
-
-        sim = deviance(np.random.default_rng(len(c)).poisson(lam_j[:, None], (len(c), FIT_REPLICATES)).astype(float))
+        lam_j = lam[:, j:j + 1]
+        sim = _deviance(np.random.default_rng(len(c)).poisson(lam_j, (len(c), FIT_REPLICATES)).astype(float), lam_j)
+        excess = float(_deviance(c[:, None], lam_j)[0]) - float(sim.mean())
         evidence = 2.0 * (float(ll[j]) - ll0)
-        excess = float(deviance(c[:, None])[0]) - float(sim.mean())
         return evidence, excess <= FIT_SIGMAS * float(sim.std()) + FIT_SHARE * max(evidence, 0.0)
 
     def refocus(self) -> None:
         """The cloud redrawn with every reading so far, around itself and the :meth:`hot_spots`
         (:meth:`~formplan.sensing.SourcePosterior.refocus`): a misfit means the cloud is too narrow to
         hold the place that fits, or missed the source when it showed."""
-        rec = self.records
         self.refocused += 1
-        self.posterior.refocus(np.concatenate(rec["p"]), np.concatenate(rec["c"]),
-                               np.repeat(np.asarray(rec["w"], float), self.n), np.concatenate(rec["s"]),
-                               centres=self.hot_spots())
+        self.posterior.refocus(*self.rows(), centres=self.hot_spots())
         self.region = self.posterior.credible_region(self.settings.level)
         self.rerecord()
 
@@ -531,9 +525,7 @@ class _Search:
         """``(<= k, 2)`` where the counts stood highest above the background (the readings' mean rate):
         the positions of the largest ``(c - B w) / sqrt(B w + 1)`` of at least ``z_min``, ``apart`` [m]
         from each other."""
-        rec = self.records
-        p, c = np.concatenate(rec["p"]), np.concatenate(rec["c"])
-        w = np.repeat(np.asarray(rec["w"], float), self.n)
+        p, c, w, _ = self.rows()
         ok = np.isfinite(c)
         p, c, w = p[ok], c[ok], w[ok]
         if not len(c):
