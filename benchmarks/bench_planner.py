@@ -25,9 +25,13 @@ Lengths, costs and clearances are those of the planner's own path: ``formplan.pl
 a path by default (string pulling that keeps up to ``mission.clearance``), which would measure the
 shortcut instead of the planner (``--shortcut pull`` shows that path's figures).
 
-Everything runs on one ``SpaceInformation`` with the same validity checker and batched motion
-validator. Medians are printed side by side with the planner's targets: time to first solution no worse than
-stock RRT*'s, at least 20x the paper's MATLAB time, twice stock RRT*'s clearance.
+Everything runs on one ``SpaceInformation`` with the same validity checker and motion validator. The
+motion validator's checker answers a motion in one compiled call
+(:meth:`~ompl_planners.apfrrtstar.planar.PlanarObstacles.motion_verdict`); stock RRT* reaches it through
+OMPL's C++-to-Python callback for every motion, APF-RRT* calls the same kernel from its compiled loop
+(:mod:`ompl_planners.apfrrtstar.planar`), which is where the two differ in cost. Medians are printed side
+by side with the planner's targets: time to first solution no worse than stock RRT*'s, at least 20x the
+paper's MATLAB time, twice stock RRT*'s clearance.
 """
 
 from __future__ import annotations

@@ -116,6 +116,13 @@ class BatchMotionValidator(ob.MotionValidator):
     def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:  # noqa: N802 (OMPL's name)
         return self.check_vectors(self.metric.to_array(s1), self.metric.to_array(s2))
 
+    def planar_obstacles(self):
+        """The checker's :class:`~ompl_planners.apfrrtstar.planar.PlanarObstacles` when it decides motions
+        itself (``resolution=None``) and has ``planar_obstacles()``, else ``None``: what lets APF-RRT* check
+        this validator's motions in its compiled loop."""
+        fn = getattr(self.checker, "planar_obstacles", None)
+        return fn() if self.resolution is None and callable(fn) else None
+
 
 def install_checker(si: ob.SpaceInformation, checker: Any, resolution: float | None,
                     metric: SpaceMetric | None = None) -> tuple[ValidityChecker, BatchMotionValidator]:

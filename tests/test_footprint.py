@@ -207,21 +207,13 @@ def test_point_checker_with_many_obstacles_uses_the_batched_path():
 
 
 @pytest.mark.slow
-def test_bisected_motions_agree_with_the_batch():
-    """Long motions whose ends are free but whose middle may not be: the bisection's answers (and
-    where it gives up, the batch's) equal checking every state of motion_states."""
+def test_compiled_motions_agree_with_the_batch():
+    """Long motions whose ends are free but whose middle may not be: the compiled verdict (where it
+    gives one; the checker asks the batch where it does not) equals checking every state of motion_states."""
     w = _grazing_world()
     ch = PointChecker(w, radius=0.3, resolution=0.15)
     rng = np.random.default_rng(7)
-    outcomes = {True: 0, False: 0, None: 0}
-    bisect = ch._bisect_motion
-
-    def spy(*args):
-        r = bisect(*args)
-        outcomes[r] += 1
-        return r
-
-    ch._bisect_motion = spy
+    outcomes = {1: 0, -1: 0, 0: 0}
     motions = []
     for _ in range(1000):  # anywhere: long ones cross obstacles with both ends free
         a = rng.uniform(0.0, 20.0, 2)
@@ -248,14 +240,20 @@ def test_bisected_motions_agree_with_the_batch():
         b = v[m] + (0.3 + rng.uniform(0.02, 0.3)) * np.array([math.cos(h), math.sin(h)])
         g = rng.uniform(0.0, 2 * math.pi)
         motions.append((b + rng.uniform(1.0, 6.0) * np.array([math.cos(g), math.sin(g)]), b))
+    planar = ch.planar_obstacles()
     for a, b in motions:
-        assert ch.motion_valid(a, b) == bool(np.all(ch.is_valid_batch(ch.motion_states(a, b))))
-    assert outcomes[True] >= 5 and outcomes[False] > 30  # both answers were given by the bisection
+        batch = bool(np.all(ch.is_valid_batch(ch.motion_states(a, b))))
+        v = planar.motion_verdict(a, b)
+        outcomes[v] += 1
+        if v:
+            assert (v > 0) == batch
+        assert ch.motion_valid(a, b) == batch
+    assert outcomes[1] >= 500 and outcomes[-1] > 500  # both answers given by the kernel
 
 
 @pytest.mark.slow
 @given(st.integers(0, 4), st.floats(0.0, 2 * math.pi), st.floats(0.3, 0.45), st.floats(2.0, 12.0))
-def test_bisected_motions_past_an_obstacle(obstacle, heading, offset, length):
+def test_compiled_motions_past_an_obstacle(obstacle, heading, offset, length):
     """Motions that start beside an obstacle and run along it, just clear of it or just not."""
     w = _grazing_world()
     ch = PointChecker(w, radius=0.3, resolution=0.15)

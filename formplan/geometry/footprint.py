@@ -325,6 +325,7 @@ class PointChecker(_DiscRobots):
         super().__init__(world, radius, float(resolution) if resolution is not None else max(0.5 * radius, 0.1),
                          reach=0.0)
         self._bounds_f = tuple((float(lo), float(hi)) for lo, hi in world.bounds)
+        self._planar = None  # planar_obstacles(), built when first asked
 
     def positions(self, pose: np.ndarray) -> np.ndarray:
         return np.asarray(pose, float)[None, :2]
@@ -370,59 +371,16 @@ class PointChecker(_DiscRobots):
     def motion_valid(self, a: np.ndarray, b: np.ndarray) -> bool:
         """True when every state of :meth:`motion_states` along ``a -> b`` is valid.
 
-        The same answer as checking those states with :meth:`is_valid_batch`, found faster where
-        floats settle it: both ends inside the map and the whole segment provably clear of every
-        obstacle (:meth:`World.segment_clear`) means every state on it is valid; an end that is
-        clearly invalid is itself one of the states checked. Otherwise the states are bisected
-        (:meth:`_bisect_motion`); whatever floats cannot settle is checked state by state.
+        The same answer as checking those states with :meth:`is_valid_batch`, found in one compiled call
+        wherever floats settle it (:meth:`ompl_planners.apfrrtstar.planar.PlanarObstacles.motion_verdict`:
+        each obstacle tested against the whole segment, then the states against those that may come
+        near); a motion that comes within the world's tolerance of a boundary is checked state by state.
+        APF-RRT*'s compiled loop asks the same kernel, so stock OMPL planners and ours see the same checker.
         """
-        if self.world.scalar_queries:
-            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
-            if self._ends_inside(ax, ay) > 0 and self._ends_inside(bx, by) > 0 \
-                    and self.world.segment_clear(ax, ay, bx, by, self.radius):
-                return True
-            vb = self._point_verdict(bx, by)
-            if vb < 0:
-                return False
-            va = self._point_verdict(ax, ay)
-            if va < 0:
-                return False
-            if va > 0 and vb > 0:
-                verdict = self._bisect_motion(self._motion_steps(a, b), ax, ay, bx, by)
-                if verdict is not None:
-                    return verdict
+        verdict = self.planar_obstacles().motion_verdict(a, b)
+        if verdict:
+            return verdict > 0
         return bool(np.all(self.is_valid_batch(self.motion_states(a, b))))
-
-    #: Most states :meth:`_bisect_motion` tests one by one before it leaves the motion to the batch.
-    BISECT_MAX_STATES = 24
-
-    def _bisect_motion(self, k: int, ax: float, ay: float, bx: float, by: float) -> bool | None:
-        """The motion's ``k + 1`` states ``a + (i / k) (b - a)`` (those of :meth:`motion_states`),
-        both ends known clearly valid: True when every stretch between two states is provably clear
-        or holds no state between its ends, False when a state is clearly invalid, None when floats
-        cannot tell (a state within the tolerance of the boundary, or more than
-        :attr:`BISECT_MAX_STATES` states needed)."""
-        dx, dy = bx - ax, by - ay
-        seg, verdict, r = self.world.segment_clear, self._point_verdict, self.radius
-        step = 1.0 / k
-        stack = [(0, k, ax, ay, bx, by)]
-        budget = self.BISECT_MAX_STATES
-        while stack:
-            i, j, x0, y0, x1, y1 = stack.pop()
-            if j - i <= 1 or seg(x0, y0, x1, y1, r):
-                continue  # no state strictly between the ends, or none of the stretch comes near
-            m = (i + j) // 2
-            t = m * step
-            xm, ym = ax + t * dx, ay + t * dy
-            v = verdict(xm, ym)
-            if v < 0:
-                return False
-            budget -= 1
-            if v == 0 or budget <= 0:
-                return None
-            stack.append((m, j, xm, ym, x1, y1))
-            stack.append((i, m, x0, y0, xm, ym))
-        return True
 
     def clearance(self, pose: np.ndarray) -> float:
         if self.world.scalar_queries:
@@ -441,6 +399,19 @@ class PointChecker(_DiscRobots):
             return super().clearance_and_direction(pose)
         d, _, u, _ = self.world.nearest_one(float(pose[0]), float(pose[1]))
         return d - self.radius, np.array(u)
+
+    def planar_obstacles(self):
+        """This checker (the world's polygons and discs, its bounds and tolerance, the robot's radius and
+        the motion resolution) as the compiled loop reads it, the very numbers of the float loops
+        (:class:`ompl_planners.apfrrtstar.planar.PlanarObstacles`): what lets APF-RRT* check motions
+        and measure the field in its compiled loop."""
+        if self._planar is None:
+            from ompl_planners.apfrrtstar.planar import PlanarObstacles  # asked by the planner: OMPL is loaded
+
+            w = self.world
+            self._planar = PlanarObstacles.from_edges([p[1:] for p in w._s_polys], w._circ, w.bounds, self.radius,
+                                                      self.resolution, w.tolerance)
+        return self._planar
 
     def clearance_within(self, pose: np.ndarray, cutoff: float) -> tuple[float, np.ndarray | None]:
         """:meth:`clearance_and_direction` where the clearance is at most ``cutoff`` [m]; beyond it

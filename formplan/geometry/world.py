@@ -491,7 +491,7 @@ class World:
                     lim = d
         for i, cx, cy, r in self._s_circs:
             vx, vy = x - cx, y - cy
-            norm = math.hypot(vx, vy)
+            norm = abs(complex(vx, vy))  # libm's hypot, as APF-RRT*'s compiled loop measures the field
             d = norm - r
             if d < best_d:
                 u = (vx / norm, vy / norm) if norm > 1e-12 else (1.0, 0.0)

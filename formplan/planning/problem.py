@@ -16,6 +16,7 @@ from formplan.formation import Formation
 from formplan.geometry import FootprintChecker, PointChecker
 from formplan.planning.adapters import HeadingLimitedChecker
 from formplan.scenario.loader import Scenario
+from ompl_planners.apfrrtstar.planar import warm_up as warm_up_planar
 from ompl_planners import (
     PoseSpaceSettings,
     SpaceMetric,
@@ -167,6 +168,8 @@ def build_problem(scenario: Scenario, motion_resolution: float | None = None,
     ss = og.SimpleSetup(space)
     si = ss.getSpaceInformation()
     svc, mv = install_checker(si, plan_checker, motion_resolution, metric)
+    if mv.planar_obstacles() is not None:
+        warm_up_planar()  # motions are checked compiled: compile (or load) the kernels here, not in a timed solve
     start, goal = scenario.pose("start"), scenario.pose("goal")
     s_start, s_goal = alloc_state(space, start, metric), alloc_state(space, goal, metric)
     twins = turn_in_place_twins(plan_checker, goal, n_twins) if (scenario.pose_dim > 2 and n_twins > 1) else \

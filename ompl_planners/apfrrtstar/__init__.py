@@ -3,9 +3,11 @@
 :mod:`~ompl_planners.apfrrtstar.planner` is the planner and its loop, :mod:`~ompl_planners.apfrrtstar.steering`
 the steering of eqs. (6)-(8) with the field's clearance queries, :mod:`~ompl_planners.apfrrtstar.tree` the
 tree it grows and the snapshot it hands out, :mod:`~ompl_planners.apfrrtstar.settings` its parameters and the
-protocols of the help it accepts.
+protocols of the help it accepts, :mod:`~ompl_planners.apfrrtstar.planar` the loop compiled for a disc robot
+among polygons and discs on the plane.
 """
 
+from ompl_planners.apfrrtstar.planar import PlanarObstacles
 from ompl_planners.apfrrtstar.planner import APFRRTstar
 from ompl_planners.apfrrtstar.settings import APFRRTstarSettings, ExtensionAdapter, ObstacleInfo, resolve_scale
 from ompl_planners.apfrrtstar.steering import CheckerClearance, PotentialField, Steer, make_steering
@@ -18,6 +20,7 @@ __all__ = [
     "ExtensionAdapter",
     "NodeStore",
     "ObstacleInfo",
+    "PlanarObstacles",
     "PotentialField",
     "resolve_scale",
     "Steer",

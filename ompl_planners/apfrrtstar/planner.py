@@ -15,12 +15,14 @@ vectorised distance computation over all nodes); the steering of eqs. (6)-(8) an
 clearance queries are in :mod:`ompl_planners.apfrrtstar.steering`; edges are checked with the space
 information's motion validator. Python owns every state this planner allocates.
 
-An iteration's cost is mostly Python's per-call overhead, so the loop keeps settings and bound
-methods in locals and takes shortcuts that do not change the tree (``APFRRTstar._shortcuts``; the
-tests compare both ways):
+On the plane with a path-length objective, one goal state and obstacles that describe themselves
+as polygons and discs (:mod:`ompl_planners.apfrrtstar.planar`), the loop runs compiled, growing the
+same tree. Elsewhere an iteration's cost is mostly Python's per-call overhead, so the loop keeps
+settings and bound methods in locals and takes shortcuts that do not change the tree
+(``APFRRTstar._shortcuts``; the tests compare both ways):
 
-- on the plane ``R^2`` the nodes are also kept as complex numbers (all distances to a point in one
-  numpy call) and a step is steered with floats;
+- on the plane ``R^2`` a step is steered with floats, and distances use libm's ``hypot`` (as the
+  compiled loop does);
 - random numbers come from the generator in blocks, the same sequence as one call each (with a
   single goal; with several, the goal is drawn with ``rng.integers`` between the uniforms, one by one);
 - with a single goal state, a goal sample extends the node nearest the goal, which the loop tracks
@@ -159,6 +161,9 @@ class APFRRTstar(ob.Planner):
         what a progress sampler reads, as OMPL's planners' ``bestCost()``.
     solve_time:
         Wall time of the last ``solve`` call [s].
+    loop:
+        Which loop the last ``solve`` ran: ``"compiled"`` (:mod:`ompl_planners.apfrrtstar.planar`) or
+        ``"python"``.
     status:
         Name of the last returned status (``"EXACT_SOLUTION"``, ...).
     last_error:
@@ -172,10 +177,17 @@ class APFRRTstar(ob.Planner):
     ``solve`` calls until ``clear``.
     """
 
-    #: The loop's shortcuts: float steering and complex-number distances on the plane, the tracked
+    #: The loop's shortcuts: float steering on the plane, the tracked
     #: nearest node and remembered failures for goal samples, ``clearance_within``. Each gives the
     #: same tree as the plain loop; the tests switch them off to check exactly that.
     _shortcuts = True
+    #: Run the loop compiled (:mod:`ompl_planners.apfrrtstar.planar`) where it applies: the plane, one goal
+    #: state, path length, no extension adapter, and obstacles the motion validator's checker and the
+    #: field's obstacle information describe as :class:`~ompl_planners.apfrrtstar.planar.PlanarObstacles`.
+    #: The same tree as the Python loop; the tests switch it off to compare.
+    _compiled = True
+    #: Iterations per compiled call: the termination condition is checked between two calls.
+    _CHUNK = 64
 
     def __init__(self, si: ob.SpaceInformation, settings: APFRRTstarSettings | None = None, *,
                  obstacle_info: ObstacleInfo | None = None, extension_adapter: ExtensionAdapter | None = None,
@@ -195,6 +207,9 @@ class APFRRTstar(ob.Planner):
         self.rng = np.random.default_rng(self.settings.seed)
         self._ustream = None
         self._ustream_rng = None
+        self._cbuf: np.ndarray | None = None  # the compiled loop's uniforms (the same sequence, in bigger blocks)
+        self._cpos = 0
+        self._cbuf_rng = None
         self._metric: SpaceMetric | None = None
         self._resolved_key: tuple[APFRRTstarSettings, float] | None = None
         self._resolved: APFRRTstarSettings | None = None
@@ -211,6 +226,7 @@ class APFRRTstar(ob.Planner):
         if "seed" in options:
             self.rng = np.random.default_rng(self.settings.seed)
             self._ustream = None
+            self._cbuf = None
 
     goal_bias = _setting("goal_bias", "Probability of sampling the goal (p_threshold)")
     range = _setting("range", "Step size rho [metre-equivalents]; None: 20 % of the space's maximum extent")
@@ -313,6 +329,7 @@ class APFRRTstar(ob.Planner):
         self.best_cost = math.inf
         self.solve_time = 0.0
         self.status = "UNKNOWN"
+        self.loop = "python"
         self.last_error: str | None = None
 
     def effective_settings(self) -> APFRRTstarSettings:
@@ -463,9 +480,8 @@ class APFRRTstar(ob.Planner):
 
         # the loop below is the planner's cost: settings, the tree's lists and bound methods live in
         # locals (the tree's lists are only appended to; its states array is replaced as it grows, so
-        # it is read through ``nodes``). On the plane (R^2, unit weight) the nodes are also kept as
-        # complex numbers, so the distance of every node to a point is one numpy call (|z_i - z|, the
-        # same hypot as the generic metric), and a step is steered with floats (the same eqs. (6)-(8))
+        # it is read through ``nodes``). On the plane (R^2, unit weight) a step is steered with floats
+        # (the same eqs. (6)-(8)) and distances are libm's hypot, the compiled loop's
         rng = self.rng
         # several goal states: draw one by one (rng.integers picks the goal between the uniforms)
         uniform = self._uniform_stream().__next__ if len(goal_samples) <= 1 else rng.random
@@ -496,12 +512,21 @@ class APFRRTstar(ob.Planner):
 
         if plane:
             def dist_all(n: int, x: np.ndarray) -> np.ndarray:
-                return np.abs(nodes.xy[:n] - complex(x[0], x[1]))
+                S = nodes.states
+                return np.hypot(S[:n, 0] - x[0], S[:n, 1] - x[1])  # libm's hypot, as the compiled loop's
         else:
             def dist_all(n: int, x: np.ndarray) -> np.ndarray:
                 return m.distance(nodes.states[:n], x)
 
-        while not ptc():
+        planar = self._planar_geometry(si, m, s, plane and one_goal and goal_threshold >= 0.0 and path_length
+                                       and type(obj) is ob.PathLengthOptimizationObjective and adapter is None)
+        self.loop = "python" if planar is None else "compiled"
+        if planar is not None:  # the same loop, compiled; then the Python loop below does not run
+            best_dist, best_approx, best_cost = self._grow_planar(
+                ptc, t0, planar, s, goal_vec, goal_threshold, goal_p, lipschitz, k_rrt, r_rrt, max_it, best_dist,
+                best_approx, best_cost, obj)
+
+        while planar is None and not ptc():
             if max_it is not None and self.iterations >= max_it:
                 break
             self.iterations += 1
@@ -564,7 +589,7 @@ class APFRRTstar(ob.Planner):
                 k = min(n, int(math.ceil(k_rrt * math.log(card))))
                 near = (d_new < rho).nonzero()[0]
                 if len(near) > k:
-                    near = near[np.argpartition(d_new[near], k - 1)[:k]]
+                    near = np.sort(near[np.argpartition(d_new[near], k - 1)[:k]])  # index order, as compiled
             else:
                 r = min(rho, r_rrt * (math.log(card) / card) ** (1.0 / dim))
                 near = (d_new <= r).nonzero()[0]
@@ -642,6 +667,117 @@ class APFRRTstar(ob.Planner):
             self._publish(nodes.trace(best_approx), approximate=True, difference=best_dist)
             return S.APPROXIMATE_SOLUTION
         return S.TIMEOUT
+
+    def _planar_geometry(self, si: ob.SpaceInformation, m: SpaceMetric, s: APFRRTstarSettings, applies: bool):
+        """``(motion geometry, field geometry or None)`` for the compiled loop, or ``None`` when it does not
+        apply: the motion validator's checker and (with a field) the obstacle information must both answer
+        ``planar_obstacles()`` with a :class:`~ompl_planners.apfrrtstar.planar.PlanarObstacles`."""
+        if not (applies and self._compiled and self._shortcuts and m.euclidean and m.dim == 2):
+            return None
+        fn = getattr(si.getMotionValidator(), "planar_obstacles", None)
+        motion = fn() if callable(fn) else None
+        if motion is None:
+            return None
+        field = None
+        if self._field_info is not None and s.k_rep > 0.0:
+            fn = getattr(self._field_info, "planar_obstacles", None)
+            field = fn() if callable(fn) else None
+            if field is None:
+                return None
+        return motion, field
+
+    def _grow_planar(self, ptc, t0: float, planar, s: APFRRTstarSettings, goal_vec: np.ndarray,
+                     goal_threshold: float, goal_p: float, lipschitz: float | None, k_rrt: float, r_rrt: float,
+                     max_it: int | None, best_dist: float, best_approx: int, best_cost: float,
+                     obj: ob.OptimizationObjective) -> tuple[float, int, float]:
+        """The loop of :meth:`_solve`, compiled (:func:`ompl_planners.apfrrtstar.planar.grow`), on the tree
+        copied into arrays and back; returns the new ``(best_dist, best_approx, best_cost)``."""
+        from ompl_planners.apfrrtstar import planar as pl
+
+        grow = pl.kernels()[0]
+        motion, field = planar
+        nodes = self._nodes
+        n = nodes.n
+        cap = max(1024, 2 * n + 2)
+        xs, ys = np.empty(cap), np.empty(cap)
+        xs[:n], ys[:n] = nodes.states[:n, 0], nodes.states[:n, 1]
+        parent = np.full(cap, -1, dtype=np.int64)
+        parent[:n] = nodes.parent
+        cost, clr, clr_lb = np.empty(cap), np.empty(cap), np.empty(cap)
+        cost[:n], clr[:n], clr_lb[:n] = nodes.cost, nodes.clearance, nodes.clearance_lb
+        awx, awy = np.empty(cap), np.empty(cap)
+        if n:
+            awx[:n], awy[:n] = np.array(nodes.away, dtype=float).T
+        first_child, next_sib = np.full(cap, -1, dtype=np.int64), np.full(cap, -1, dtype=np.int64)
+        for i, kids in enumerate(nodes.children):
+            for c in reversed(kids):
+                next_sib[c] = first_child[i]
+                first_child[i] = c
+        goal_list = np.zeros(cap, dtype=np.int64)
+        goal_list[:len(nodes.goal_nodes)] = sorted(nodes.goal_nodes)
+        buffers = [np.zeros(cap, dtype=np.bool_), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                   np.empty(cap)]  # goal_failed, stack, near_buf, dnew
+        ist = np.array([n, len(nodes.goal_nodes), best_approx, self.iterations, self.goal_samples, 0, 0,
+                        int(self.time_to_first_solution is not None), 0, 0], dtype=np.int64)
+        fst = np.array([best_dist, best_cost])
+        cap_rep = math.inf if s.max_repulsion is None else s.max_repulsion * s.range * s.k_att
+        lo, hi = self._metric.low, self._metric.high
+        prm = np.array([s.range, s.k_att, s.range * s.k_rep, s.influence_range, 1.0 / s.influence_range,
+                        s.min_distance, cap_rep, s.min_separation * s.range,
+                        lipschitz if lipschitz is not None else 0.0, k_rrt, r_rrt, goal_p,
+                        goal_vec[0], goal_vec[1], goal_threshold, lo[0], hi[0] - lo[0], lo[1], hi[1] - lo[1],
+                        hi[0], hi[1], obj.getCostThreshold().value(), float(field is not None),
+                        float(s.repulsion == "sideways"), float(s.rewire == "knearest"),
+                        float(lipschitz is not None)])
+        mgeo = motion.arrays()
+        fgeo = field.arrays() if field is not None else mgeo
+        if self._cbuf is None or self._cbuf_rng is not self.rng:
+            self._cbuf, self._cpos, self._cbuf_rng = np.zeros(0), 0, self.rng
+        ist[5] = self._cpos
+        arrays = [xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goal_list]
+        while not ptc():
+            if max_it is not None and ist[3] >= max_it:
+                break
+            ist[6] = self._CHUNK if max_it is None else min(self._CHUNK, max_it - int(ist[3]))
+            code = grow(*arrays, *buffers, ist, fst, self._cbuf, prm, mgeo, fgeo)
+            self.iterations, self.goal_samples = int(ist[3]), int(ist[4])
+            self.best_cost = float(fst[1])
+            if ist[7] and self.time_to_first_solution is None:
+                self.time_to_first_solution = time.perf_counter() - t0
+                self.iterations_to_first_solution = self.iterations
+                self.first_cost = float(min(cost[goal_list[:ist[1]]]))
+            if code == pl.STOP:
+                break
+            if code == pl.FULL:  # twice the room; the copies keep every node
+                size = 2 * len(xs)
+                arrays = [np.concatenate([a, np.full(len(a), -1 if a.dtype == np.int64 else 0.0, a.dtype)])
+                          for a in arrays]
+                buffers = [np.resize(b, size) for b in buffers]
+                xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goal_list = arrays
+            elif code == pl.RANDOM:  # the rng's next numbers: blocks of 256, as the Python loop draws them
+                self._cbuf = np.concatenate([self._cbuf[int(ist[5]):], self.rng.random(16 * 256)])
+                ist[5] = 0
+        self._cpos = int(ist[5])
+
+        # the tree back into the node store, in place (the caller holds its lists)
+        n = int(ist[0])
+        if nodes.states.shape[0] < n:
+            nodes.states = np.empty((max(n, 2 * nodes.states.shape[0]), 2))
+        nodes.states[:n, 0], nodes.states[:n, 1] = xs[:n], ys[:n]
+        nodes.parent[:] = parent[:n].tolist()
+        nodes.cost[:] = cost[:n].tolist()
+        nodes.clearance[:] = clr[:n].tolist()
+        nodes.clearance_lb[:] = clr_lb[:n].tolist()
+        nodes.away[:] = list(zip(awx[:n].tolist(), awy[:n].tolist()))
+        kids: list[list[int]] = [[] for _ in range(n)]
+        for i, p in enumerate(nodes.parent):
+            if p >= 0:
+                kids[p].append(i)
+        nodes.children[:] = kids
+        nodes.goal_nodes.clear()
+        nodes.goal_nodes.update(goal_list[:int(ist[1])].tolist())
+        nodes.n = n
+        return float(fst[0]), int(ist[2]), float(fst[1])
 
     def _publish(self, idx: np.ndarray, approximate: bool, difference: float) -> None:
         si = self._si

@@ -228,7 +228,7 @@ def _plane_steering(s: APFRRTstarSettings, m: SpaceMetric, field: PotentialField
     def steer(x_near: np.ndarray, i_near: int, x_rand: np.ndarray, goal_sample: bool):
         a0, a1 = x_near.tolist()
         dx, dy = float(x_rand[0]) - a0, float(x_rand[1]) - a1
-        dist = math.hypot(dx, dy)
+        dist = abs(complex(dx, dy))  # libm's hypot, as the compiled loop's
         if dist == 0.0:
             return x_near.copy(), False, 0.0
         if goal_sample and dist <= rho:
@@ -257,13 +257,13 @@ def _plane_steering(s: APFRRTstarSettings, m: SpaceMetric, field: PotentialField
                         rx, ry = rx * (cap / nrep), ry * (cap / nrep)  # saturated field
                 fx, fy = fx + rx, fy + ry
                 repelled = True
-        norm = math.hypot(fx, fy)
+        norm = abs(complex(fx, fy))
         if norm > rho:
             fx, fy = fx * (rho / norm), fy * (rho / norm)
         x0 = a0 + fx
         x0 = lo0 if x0 < lo0 else (hi0 if x0 > hi0 else x0)
         x1 = a1 + fy
         x1 = lo1 if x1 < lo1 else (hi1 if x1 > hi1 else x1)
-        return np.array([x0, x1]), repelled, math.hypot(x0 - a0, x1 - a1)
+        return np.array([x0, x1]), repelled, abs(complex(x0 - a0, x1 - a1))
 
     return steer

@@ -57,9 +57,9 @@ class Tree:
 class NodeStore:
     """The tree APF-RRT* grows: node states in one preallocated array, per-node scalars in lists.
 
-    Distances from a point to every node are one numpy call over :attr:`states` (or over
-    :attr:`xy` on the plane); the loop reads and writes the other per-node values one at a time,
-    which a Python list does faster than a numpy scalar access.
+    Distances from a point to every node are one numpy call over :attr:`states`; the loop reads
+    and writes the other per-node values one at a time, which a Python list does faster than a numpy
+    scalar access. The compiled loop copies the tree into arrays and back once per ``solve``.
 
     Parameters
     ----------
@@ -75,8 +75,6 @@ class NodeStore:
     states:
         ``(capacity, d)`` node coordinates, rows ``[:n]`` in use. Replaced by a larger array when
         the tree grows: read it through the store, do not keep it across :meth:`add`.
-    xy:
-        ``(capacity,)`` ``x + iy`` of each node (first two coordinates; kept for the plane ``R^2``).
     parent:
         Parent index of each node, ``-1`` for a root.
     cost:
@@ -97,7 +95,6 @@ class NodeStore:
     def __init__(self, dim: int, capacity: int = 1024) -> None:
         self.n = 0
         self.states = np.empty((capacity, dim))
-        self.xy = np.empty(capacity, dtype=complex)
         self.parent: list[int] = []
         self.cost: list[float] = []
         self.clearance: list[float] = []
@@ -114,7 +111,6 @@ class NodeStore:
     def _grow(self) -> None:
         cap = 2 * self.states.shape[0]
         self.states = np.resize(self.states, (cap, self.states.shape[1]))
-        self.xy = np.resize(self.xy, cap)
 
     def add(self, x: np.ndarray, parent: int, cost: float, lower_bound: float = -math.inf) -> int:
         """Append node ``x`` under ``parent`` (``-1``: a root) with cost-to-come ``cost`` and a lower
@@ -123,8 +119,6 @@ class NodeStore:
             self._grow()
         i = self.n
         self.states[i] = x
-        if len(x) >= 2:
-            self.xy[i] = complex(x[0], x[1])
         self.parent.append(int(parent))
         self.cost.append(float(cost))
         self.clearance.append(math.nan)
