@@ -386,6 +386,23 @@ def _clearance(x, y, cutoff, geo):
 
 
 # --------------------------------------------------------------------------- the loop
+def plane_step(a0, a1, fx, fy, rho, lo0, hi0, lo1, hi1):
+    """The end of a step: ``a + F`` with the force ``F = (fx, fy)`` limited to length ``rho`` and the point
+    clipped to the bounds; returns ``(x0, x1, |x - a|)``. Shared by both loops (this one compiled), so the two
+    steer bit for bit alike; ``abs(complex(...))`` is libm's ``hypot`` in Python and in numba."""
+    norm = abs(complex(fx, fy))
+    if norm > rho:
+        fx, fy = fx * (rho / norm), fy * (rho / norm)
+    x0 = a0 + fx
+    x0 = lo0 if x0 < lo0 else (hi0 if x0 > hi0 else x0)
+    x1 = a1 + fy
+    x1 = lo1 if x1 < lo1 else (hi1 if x1 > hi1 else x1)
+    return x0, x1, abs(complex(x0 - a0, x1 - a1))
+
+
+_plane_step = plane_step  # the compiled version once kernels() ran
+
+
 def grow(xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goal_list, goal_failed,
          stack, near_buf, dnew, ist, fst, u, prm, mgeo, fgeo):
     """Run APF-RRT* iterations on the tree held in the arrays (:class:`~ompl_planners.APFRRTstar`'s loop on
@@ -478,14 +495,7 @@ def grow(xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goa
                             qx, qy = qx * (cap / nrep), qy * (cap / nrep)
                     fx, fy = fx + qx, fy + qy
                     repelled = True
-            norm = np.hypot(fx, fy)
-            if norm > rho:
-                fx, fy = fx * (rho / norm), fy * (rho / norm)
-            x0 = a0 + fx
-            x0 = lo0 if x0 < lo0 else (hi0 if x0 > hi0 else x0)
-            x1 = a1 + fy
-            x1 = lo1 if x1 < lo1 else (hi1 if x1 > hi1 else x1)
-            step = np.hypot(x0 - a0, x1 - a1)
+            x0, x1, step = _plane_step(a0, a1, fx, fy, rho, lo0, hi0, lo1, hi1)
         if step <= 1e-12:
             if goal_sample:
                 goal_failed[i_near] = True
@@ -637,8 +647,9 @@ def kernels():
     if not _KERNELS:
         from numba import njit
 
-        global _near_segment, _inside, _distance, _states_verdict, _motion, _clearance  # callees first
+        global _near_segment, _inside, _distance, _states_verdict, _motion, _clearance, _plane_step  # callees first
         jit = njit(cache=True, nogil=True, error_model="numpy")
+        _plane_step = jit(plane_step)
         _near_segment, _inside, _distance = jit(_near_segment), jit(_inside), jit(_distance)
         _states_verdict, _motion, _clearance = jit(_states_verdict), jit(_motion), jit(_clearance)
         _KERNELS.extend((jit(grow), jit(_motion_one), _clearance))

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from ompl import base as ob
 
+from ompl_planners.apfrrtstar.planar import plane_step
 from ompl_planners.apfrrtstar.settings import APFRRTstarSettings, ObstacleInfo
 from ompl_planners.apfrrtstar.tree import NodeStore
 from ompl_planners.spaces import SpaceMetric
@@ -257,13 +258,7 @@ def _plane_steering(s: APFRRTstarSettings, m: SpaceMetric, field: PotentialField
                         rx, ry = rx * (cap / nrep), ry * (cap / nrep)  # saturated field
                 fx, fy = fx + rx, fy + ry
                 repelled = True
-        norm = abs(complex(fx, fy))
-        if norm > rho:
-            fx, fy = fx * (rho / norm), fy * (rho / norm)
-        x0 = a0 + fx
-        x0 = lo0 if x0 < lo0 else (hi0 if x0 > hi0 else x0)
-        x1 = a1 + fy
-        x1 = lo1 if x1 < lo1 else (hi1 if x1 > hi1 else x1)
-        return np.array([x0, x1]), repelled, abs(complex(x0 - a0, x1 - a1))
+        x0, x1, step = plane_step(a0, a1, fx, fy, rho, lo0, hi0, lo1, hi1)
+        return np.array([x0, x1]), repelled, step
 
     return steer
