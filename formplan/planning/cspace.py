@@ -356,24 +356,10 @@ class CentreMap:
         jx, iy = np.floor(ox).astype(np.int64), np.floor(oy).astype(np.int64)
         fx, fy = (ox - jx).astype(np.float32), (oy - iy).astype(np.float32)
         shift = iy * width + jx                                             # (F, n)
-        n = self.r.shape[0]
-        chunk = max(1, int(4_000_000 // max(1, n * len(rows))))
-        for f0 in range(0, len(footprints), chunk):
-            sl = slice(f0, f0 + chunk)
-            idx = base[None, None, :] + shift[sl, :, None]                  # (f, n, K)
-            wx, wy = fx[sl, :, None], fy[sl, :, None]
-            # bilinear interpolation at every robot's sub-cell offset (the same weights for every cell)
-            a = flat[idx]
-            a += wx * (flat[idx + 1] - a)
-            cc = flat[idx + width]
-            cc += wx * (flat[idx + width + 1] - cc)
-            a += wy * (cc - a)
-            m = a.min(axis=1) - np.float32(self.radius)                     # (f, K)
-            k = np.argmax(m, axis=0)
-            v = m[k, np.arange(len(rows))]
-            better = v > out
-            out[better] = v[better]
-            which[better] = k[better] + f0
+        from formplan.planning._erode import erode_cells  # numba: loaded with the first map
+
+        erode_cells(flat, base, np.ascontiguousarray(shift), np.ascontiguousarray(fx), np.ascontiguousarray(fy),
+                    width, np.float32(self.radius), out, which)
         best[rows, cols] = np.minimum(out, np.float32(self.cap))
         arg[rows, cols] = which
         return best, arg
