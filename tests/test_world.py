@@ -144,27 +144,6 @@ def test_one_point_float_queries_agree_with_the_vectorised_ones(free, near, cuto
         assert (c < cutoff) == (batch[k] < cutoff) or abs(exact.distance[k] - cutoff) < 1e-12
 
 
-@pytest.mark.slow
-@given(st.tuples(_coords, _coords), st.floats(0.0, 2 * math.pi), st.floats(0.0, 6.0), st.floats(0.0, 1.0),
-       st.booleans())
-def test_segment_clear_is_sound(a, heading, length, radius, overlap):
-    """Whenever segment_clear says so, every point of the segment is farther than radius."""
-    w = overlapping_world() if overlap else make_world()
-    a = np.array(a)
-    b = a + length * np.array([math.cos(heading), math.sin(heading)])
-    clear = w.segment_clear(a[0], a[1], b[0], b[1], radius)
-    pts = a + np.linspace(0.0, 1.0, 2001)[:, None] * (b - a)
-    d = w.signed_distance(pts)
-    if clear:
-        assert d.min() > radius
-    # a segment whose bounding box, grown by the radius, misses every obstacle's box is recognised
-    lo, hi = np.minimum(a, b) - radius - 1e-6, np.maximum(a, b) + radius + 1e-6
-    boxes = [(o.center - o.radius, o.center + o.radius) if o.kind == "circle" else
-             (o.vertices.min(axis=0), o.vertices.max(axis=0)) for o in w.obstacles]
-    if all(np.any(hi < blo) or np.any(lo > bhi) for blo, bhi in boxes):
-        assert clear
-
-
 def test_float_queries_inside_overlapping_obstacles():
     """Inside two obstacles at once the deeper one counts, even when a shallower one comes first."""
     w = overlapping_world()
@@ -177,23 +156,6 @@ def test_float_queries_inside_overlapping_obstacles():
         assert w.distance_one(x, y) == pytest.approx(exact.distance[k], abs=1e-12)
         assert w.distance_one(x, y, cutoff=0.3) == pytest.approx(exact.distance[k], abs=1e-12)
     assert exact.obstacle[0] == 4  # the crossbar, deeper than the axis box listed before it
-
-
-def test_segment_clear_hand_cases():
-    w = make_world()  # axis box x in [4, 6], y in [3, 7]
-    assert w.segment_clear(7.0, 2.0, 7.0, 8.0, 0.9)          # parallel to the right face, 1 m away
-    assert not w.segment_clear(7.0, 2.0, 7.0, 8.0, 1.0)      # exactly touching is not clear
-    assert not w.segment_clear(3.0, 5.0, 7.0, 5.0, 0.0)      # straight through the box
-    assert w.segment_clear(7.0, 8.0, 8.0, 9.0, 1.4)          # past the corner (6, 7) at sqrt(2)
-    assert not w.segment_clear(5.0, 10.0, 5.0, 14.0, 0.5)    # ends 1 m from the disc (radius 2 at (5, 15))
-    # diagonal past the corner (6, 7) at 2.5 / sqrt(2) = 1.77 m: only the segment's own normal separates
-    assert w.segment_clear(6.5, 9.0, 8.0, 7.5, 1.7)
-    assert not w.segment_clear(6.5, 9.0, 8.0, 7.5, 1.8)
-    # parallel to the diamond's upper-right face (outward normal (1, 1) / sqrt 2) at 1 m: its edge normal separates
-    c = np.array([15.0, 5.0]) + 2.0 * np.array([1.0, 1.0]) / math.sqrt(2)  # the face is 1 m from the centre
-    t = np.array([-1.0, 1.0]) / math.sqrt(2)
-    assert w.segment_clear(*(c - 0.5 * t), *(c + 0.5 * t), 0.95)
-    assert not w.segment_clear(*(c - 0.5 * t), *(c + 0.5 * t), 1.05)
 
 
 def test_many_obstacles_leave_the_float_queries_to_numpy():

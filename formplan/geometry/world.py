@@ -47,7 +47,7 @@ def _check_finite(values: np.ndarray, what: str, name: str, positive: bool = Fal
 
 
 #: Up to this many obstacles the one-point / one-segment queries loop over floats
-#: (:meth:`World.nearest_one`, :meth:`World.distance_one`, :meth:`World.segment_clear`); beyond it
+#: (:meth:`World.nearest_one`, :meth:`World.distance_one`); beyond it
 #: callers should use the vectorised queries.
 SCALAR_MAX_OBSTACLES = 64
 
@@ -501,53 +501,6 @@ class World:
         if best_i < 0:  # no obstacles at all
             return math.inf, (0.0, 0.0), (1.0, 0.0), -1
         return best_d, best_q, best_u, best_i
-
-    def segment_clear(self, ax: float, ay: float, bx: float, by: float, radius: float) -> bool:
-        """True when every point of the segment ``(ax, ay) -> (bx, by)`` is provably farther than
-        ``radius + tolerance`` from every obstacle; False when that could not be shown (the segment
-        may or may not come closer: ask the exact sampled check).
-
-        A sufficient test only: per obstacle a bounding-box gap, then separating axes (the
-        polygon's edge normals, the segment's normal and direction), or the disc's centre distance.
-        """
-        R = radius + self.tolerance
-        sx, sy = bx - ax, by - ay
-        lx0, lx1 = (ax, bx) if ax <= bx else (bx, ax)
-        ly0, ly1 = (ay, by) if ay <= by else (by, ay)
-        L2 = sx * sx + sy * sy
-        L = math.sqrt(L2)
-        for _, x0, x1, y0, y1, verts, edges in self._s_polys:
-            if x0 - lx1 > R or lx0 - x1 > R or y0 - ly1 > R or ly0 - y1 > R:
-                continue
-            for _, _, _, _, _, nx, ny, c in edges:
-                if nx * ax + ny * ay - c > R and nx * bx + ny * by - c > R:
-                    break  # both ends beyond one edge line: the whole segment is
-            else:
-                if L == 0.0:
-                    return False
-                ux, uy = sx / L, sy / L
-                lo_n = hi_n = lo_t = hi_t = None
-                for vx, vy in verts:
-                    rx, ry = vx - ax, vy - ay
-                    n_ = ux * ry - uy * rx   # side of the segment's line
-                    t_ = ux * rx + uy * ry   # along the segment
-                    if lo_n is None:
-                        lo_n = hi_n = n_
-                        lo_t = hi_t = t_
-                    else:
-                        lo_n, hi_n = min(lo_n, n_), max(hi_n, n_)
-                        lo_t, hi_t = min(lo_t, t_), max(hi_t, t_)
-                if not (lo_n > R or hi_n < -R or lo_t > L + R or hi_t < -R):
-                    return False
-        for _, cx, cy, r in self._s_circs:
-            rr = r + R
-            rx, ry = cx - ax, cy - ay
-            t = (rx * sx + ry * sy) / L2 if L2 > 0.0 else 0.0
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            dx, dy = rx - t * sx, ry - t * sy
-            if dx * dx + dy * dy <= rr * rr:
-                return False
-        return True
 
     def collides_disc(self, center, radius: float) -> int:
         """FCL answer: index of an obstacle a disc (sphere) of ``radius`` at ``center`` hits, or -1."""

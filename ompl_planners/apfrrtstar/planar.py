@@ -123,31 +123,24 @@ class PlanarObstacles:
         return cls.from_edges(out, circles, b, radius, resolution, tol)
 
     @cached_property
-    def _arrays(self) -> tuple:
-        params = np.r_[self.bounds, self.radius, self.resolution, self.tolerance]
-        return (np.ascontiguousarray(self.pbox), np.ascontiguousarray(self.pedge), self.pcount,
-                np.ascontiguousarray(self.pverts), np.ascontiguousarray(self.circ), params)
-
-    @cached_property
-    def _flat(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """Everything in one flat float array, as the kernels read it (one array argument costs a numba call
+        a fraction of what a tuple of arrays does): ``P, M, C``, ``xmin, xmax, ymin, ymax, radius,
+        resolution, tolerance``, then ``pbox``, ``pedge``, ``pverts``, ``pcount`` and ``circ`` raveled."""
         P, M, C = self.pedge.shape[0], self.pedge.shape[1], self.circ.shape[0]
-        return np.concatenate([[P, M, C], self._arrays[5], self.pbox.ravel(), self.pedge.ravel(), self.pverts.ravel(),
-                               self.pcount.astype(float), self.circ.ravel()])
-
-    def arrays(self) -> tuple:
-        """The tuple :func:`grow` reads: ``(pbox, pedge, pcount, pverts, circ, params)``, ``params`` =
-        ``(xmin, xmax, ymin, ymax, radius, resolution, tolerance)`` (built once)."""
-        return self._arrays
+        return np.concatenate([[P, M, C], self.bounds, [self.radius, self.resolution, self.tolerance],
+                               self.pbox.ravel(), self.pedge.ravel(), self.pverts.ravel(), self.pcount.astype(float),
+                               self.circ.ravel()])
 
     def motion_verdict(self, a, b) -> int:
         """1 when every state of the motion ``a -> b`` is valid, -1 when one is not, 0 when floats cannot
         tell (module docstring); compiled."""
-        return int(kernels()[1](float(a[0]), float(a[1]), float(b[0]), float(b[1]), self._flat))
+        return int(kernels()[1](float(a[0]), float(a[1]), float(b[0]), float(b[1]), self.packed))
 
     def clearance_within(self, x, cutoff: float) -> tuple[float, tuple[float, float] | None]:
         """The disc's clearance [m] at ``x`` and the unit vector away from the nearest obstacle when it is at
         most ``cutoff``; beyond, ``(a lower bound above cutoff, None)``; compiled."""
-        d, ux, uy, known = kernels()[2](float(x[0]), float(x[1]), cutoff, self.arrays())
+        d, ux, uy, known = kernels()[2](float(x[0]), float(x[1]), float(cutoff), self.packed)
         return float(d), ((float(ux), float(uy)) if known else None)
 
 
@@ -296,9 +289,9 @@ def _motion(ax, ay, bx, by, geo, near_p, near_c):
     return verdict
 
 
-def _motion_one(ax, ay, bx, by, flat):
-    """:func:`_motion` for one motion, the geometry packed in one flat array (``PlanarObstacles._flat``: one
-    array argument is a fraction of a tuple's call cost, and a checker pays that call once per motion)."""
+def _unpack(flat):
+    """Views of :attr:`PlanarObstacles.packed`: ``(pbox, pedge, pcount, pverts, circ, params)``, ``params`` =
+    ``(xmin, xmax, ymin, ymax, radius, resolution, tolerance)``."""
     P, M, C = int(flat[0]), int(flat[1]), int(flat[2])
     o = 10
     pbox = flat[o:o + 4 * P].reshape((P, 4))
@@ -310,16 +303,27 @@ def _motion_one(ax, ay, bx, by, flat):
     pcount = flat[o:o + P].astype(np.int64)
     o += P
     circ = flat[o:o + 3 * C].reshape((C, 3))
-    near_p = np.empty(P, dtype=np.bool_)
-    near_c = np.empty(C, dtype=np.bool_)
-    return _motion(ax, ay, bx, by, (pbox, pedge, pcount, pverts, circ, flat[3:10]), near_p, near_c)
+    return pbox, pedge, pcount, pverts, circ, flat[3:10]
+
+
+def _motion_one(ax, ay, bx, by, flat):
+    """:func:`_motion` of one motion in the packed geometry ``flat``."""
+    geo = _unpack(flat)
+    near_p = np.empty(geo[0].shape[0], dtype=np.bool_)
+    near_c = np.empty(geo[4].shape[0], dtype=np.bool_)
+    return _motion(ax, ay, bx, by, geo, near_p, near_c)
+
+
+def _clearance_one(x, y, cutoff, flat):
+    """:func:`_clearance` in the packed geometry ``flat``."""
+    return _clearance(x, y, cutoff, _unpack(flat))
 
 
 def _clearance(x, y, cutoff, geo):
     """``(d, ux, uy, known)``: the clearance [m] (signed distance to the nearest obstacle minus the radius)
     of ``(x, y)`` and the unit vector away from that obstacle, ``known`` when ``d <= cutoff``; beyond it
-    ``d`` is a lower bound above ``cutoff``. No obstacles: ``(inf, 1, 0, True)``. Ties go to the first
-    polygon, edge or disc, polygons before discs."""
+    ``d`` is a lower bound above ``cutoff`` (with no obstacles at all: ``inf``, unknown). Ties go to the
+    first polygon, edge or disc, polygons before discs."""
     pbox, pedge, pcount, _, circ, prm = geo
     r = prm[4]
     lim = cutoff + r
@@ -404,15 +408,17 @@ _plane_step = plane_step  # the compiled version once kernels() ran
 
 
 def grow(xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goal_list, goal_failed,
-         stack, near_buf, dnew, ist, fst, u, prm, mgeo, fgeo):
+         stack, near_buf, dnew, ist, fst, u, prm, mflat, fflat):
     """Run APF-RRT* iterations on the tree held in the arrays (:class:`~ompl_planners.APFRRTstar`'s loop on
-    the plane, one goal state, path length), until ``ist[9]`` iterations ran or a return code says why not.
+    the plane, one goal state, path length), until ``ist[6]`` iterations ran or a return code says why not.
 
-    ``ist`` (int64) holds ``n, n_goal, best_approx, iterations, goal_samples, upos, chunk, first_seen,
-    -, -``; ``fst`` (float64) ``best_dist, best_cost``; ``prm`` the constants (see the caller,
-    :func:`pack_parameters`). Returns :data:`DONE` (the block ran), :data:`STOP` (a solution satisfies the
-    objective), :data:`FIRST` (the first exact solution was just found: the caller reads the clock),
-    :data:`FULL` (the arrays are full) or :data:`RANDOM` (fewer than three uniforms left in ``u``).
+    ``ist`` (int64) holds ``n, n_goal, best_approx, iterations, goal_samples, upos, chunk, first_seen``;
+    ``fst`` (float64) ``best_dist, best_cost``; ``prm`` the settings and the problem's constants in the
+    order :meth:`~ompl_planners.APFRRTstar._grow_planar` packs them; ``mflat`` / ``fflat`` the packed
+    geometry of the motion checks and of the field (:attr:`PlanarObstacles.packed`). Returns :data:`DONE`
+    (the block ran), :data:`STOP` (a solution satisfies the objective), :data:`FIRST` (the first exact
+    solution was just found: the caller reads the clock), :data:`FULL` (the arrays are full) or
+    :data:`RANDOM` (fewer than three uniforms left in ``u``).
     """
     rho, k_att, rho_k_rep, R, inv_R, d_min = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
     cap, min_sep, lip, k_rrt, r_rrt, goal_p = prm[6], prm[7], prm[8], prm[9], prm[10], prm[11]
@@ -420,6 +426,7 @@ def grow(xs, ys, parent, cost, clr, clr_lb, awx, awy, first_child, next_sib, goa
     hi0, hi1, threshold = prm[19], prm[20], prm[21]
     field, sideways, knearest, lipschitz = prm[22] > 0.0, prm[23] > 0.0, prm[24] > 0.0, prm[25] > 0.0
     capped = cap < math.inf
+    mgeo, fgeo = _unpack(mflat), _unpack(fflat)
     near_p = np.empty(mgeo[0].shape[0], dtype=np.bool_)
     near_c = np.empty(mgeo[4].shape[0], dtype=np.bool_)
     capacity = xs.shape[0]
@@ -647,12 +654,12 @@ def kernels():
     if not _KERNELS:
         from numba import njit
 
-        global _near_segment, _inside, _distance, _states_verdict, _motion, _clearance, _plane_step  # callees first
-        jit = njit(cache=True, nogil=True, error_model="numpy")
-        _plane_step = jit(plane_step)
+        global _near_segment, _inside, _distance, _states_verdict, _motion, _clearance, _plane_step, _unpack
+        jit = njit(cache=True, nogil=True, error_model="numpy")   # callees first: numba reads the globals
+        _plane_step, _unpack = jit(plane_step), jit(_unpack)
         _near_segment, _inside, _distance = jit(_near_segment), jit(_inside), jit(_distance)
         _states_verdict, _motion, _clearance = jit(_states_verdict), jit(_motion), jit(_clearance)
-        _KERNELS.extend((jit(grow), jit(_motion_one), _clearance))
+        _KERNELS.extend((jit(grow), jit(_motion_one), jit(_clearance_one)))
     return _KERNELS[0], _KERNELS[1], _KERNELS[2]
 
 
@@ -660,13 +667,12 @@ def warm_up() -> None:
     """Compile the kernels now (or load them from numba's disk cache), so that no timed solve pays for it:
     the first planar solve of a process otherwise does (about a second from the cache)."""
     grow, motion, clearance = kernels()
-    geo = PlanarObstacles.from_polygons([[[1.0, 1.0], [2.0, 1.0], [2.0, 2.0]]], [[3.0, 3.0, 0.5]],
-                                        [[0.0, 4.0], [0.0, 4.0]], radius=0.1).arrays()
-    motion(0.5, 0.5, 3.5, 0.5, PlanarObstacles.from_polygons([[[1.0, 1.0], [2.0, 1.0], [2.0, 2.0]]], [[3.0, 3.0, 0.5]],
-                                                           [[0.0, 4.0], [0.0, 4.0]], radius=0.1)._flat)
-    clearance(0.5, 0.5, 1.0, geo)
+    flat = PlanarObstacles.from_polygons([[[1.0, 1.0], [2.0, 1.0], [2.0, 2.0]]], [[3.0, 3.0, 0.5]],
+                                         [[0.0, 4.0], [0.0, 4.0]], radius=0.1).packed
+    motion(0.5, 0.5, 3.5, 0.5, flat)
+    clearance(0.5, 0.5, 1.0, flat)
     cap = 4
     f, i = (lambda: np.zeros(cap)), (lambda: np.zeros(cap, dtype=np.int64))
-    ist = np.array([1, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=np.int64)  # one node, a block of no iterations
+    ist = np.array([1, 0, 0, 0, 0, 0, 0, 0], dtype=np.int64)  # one node, a block of no iterations
     grow(f(), f(), i(), f(), f(), f(), f(), f(), i(), i(), i(), np.zeros(cap, dtype=np.bool_), i(), i(), f(),
-         ist, np.zeros(2), np.zeros(8), np.zeros(26), geo, geo)
+         ist, np.zeros(2), np.zeros(8), np.zeros(26), flat, flat)

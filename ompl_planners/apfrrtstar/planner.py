@@ -718,7 +718,7 @@ class APFRRTstar(ob.Planner):
         buffers = [np.zeros(cap, dtype=np.bool_), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
                    np.empty(cap)]  # goal_failed, stack, near_buf, dnew
         ist = np.array([n, len(nodes.goal_nodes), best_approx, self.iterations, self.goal_samples, 0, 0,
-                        int(self.time_to_first_solution is not None), 0, 0], dtype=np.int64)
+                        int(self.time_to_first_solution is not None)], dtype=np.int64)
         fst = np.array([best_dist, best_cost])
         cap_rep = math.inf if s.max_repulsion is None else s.max_repulsion * s.range * s.k_att
         lo, hi = self._metric.low, self._metric.high
@@ -729,8 +729,8 @@ class APFRRTstar(ob.Planner):
                         hi[0], hi[1], obj.getCostThreshold().value(), float(field is not None),
                         float(s.repulsion == "sideways"), float(s.rewire == "knearest"),
                         float(lipschitz is not None)])
-        mgeo = motion.arrays()
-        fgeo = field.arrays() if field is not None else mgeo
+        mflat = motion.packed
+        fflat = field.packed if field is not None else mflat  # (unread without a field)
         if self._cbuf is None or self._cbuf_rng is not self.rng:
             self._cbuf, self._cpos, self._cbuf_rng = np.zeros(0), 0, self.rng
         ist[5] = self._cpos
@@ -739,7 +739,7 @@ class APFRRTstar(ob.Planner):
             if max_it is not None and ist[3] >= max_it:
                 break
             ist[6] = self._CHUNK if max_it is None else min(self._CHUNK, max_it - int(ist[3]))
-            code = grow(*arrays, *buffers, ist, fst, self._cbuf, prm, mgeo, fgeo)
+            code = grow(*arrays, *buffers, ist, fst, self._cbuf, prm, mflat, fflat)
             self.iterations, self.goal_samples = int(ist[3]), int(ist[4])
             self.best_cost = float(fst[1])
             if ist[7] and self.time_to_first_solution is None:
