@@ -291,6 +291,16 @@ class World:
                                   float(p[:, 1].min()), float(p[:, 1].max()),
                                   tuple((float(x), float(y)) for x, y in p), tuple(edges)))
         self._s_circs = [(int(i), float(c[0]), float(c[1]), float(c[2])) for i, c in zip(self._circ_ids, self._circ)]
+        # the same numbers as arrays, for the compiled batch (signed_distance)
+        mmax = max((len(q[6]) for q in self._s_polys), default=1)
+        pbox, pedge = np.zeros((len(polys), 4)), np.zeros((len(polys), mmax, 8))
+        pcount = np.zeros(len(polys), np.int64)
+        for k, (_, x0, x1, y0, y1, _, edges) in enumerate(self._s_polys):
+            pbox[k] = x0, x1, y0, y1
+            pedge[k, :len(edges)] = edges
+            pcount[k] = len(edges)
+        self._k_polys = (pbox, pedge, pcount)
+        self._k_buckets = None   # signed_distance's buckets, built with its first batch
         self._scalar_ok = len(self.obstacles) <= SCALAR_MAX_OBSTACLES
         # slack for rounding: coordinates of the map's size carry errors far below this
         self.tolerance = 1e-9 * max(1.0, float(np.max(np.abs(self.bounds))))
@@ -365,27 +375,33 @@ class World:
         """``(k,)`` signed distance [m] from each point to the nearest obstacle (inf if none).
 
         Exact wherever the result is below ``cutoff``. Beyond it the value may be a lower bound
-        (the deepest edge line's signed distance), which is all a collision test with a disc of
-        radius below ``cutoff`` needs: such tests skip the exact work for far obstacles.
+        (at least ``cutoff``), which is all a collision test with a disc of radius below ``cutoff``
+        needs: such tests skip the exact work for far obstacles. Compiled
+        (:mod:`formplan.geometry._distance`): each point culls the obstacles by their boxes and edge
+        lines, and with a finite ``cutoff`` visits only those listed in the grid buckets near it, so
+        hundreds of obstacles cost little more than a few.
         """
+        from formplan.geometry import _distance  # numba: loaded with the first batch
+
+        if self._k_buckets is None:
+            self._k_buckets = _distance.buckets(self._k_polys[0], self.bounds)
         p = np.asarray(points, float).reshape(-1, 2)
-        out = np.full(len(p), np.inf)
-        if len(self._poly_ids):
-            npoly = self._poly_a.shape[0]
-            hp = p @ self._poly_n - self._poly_off                            # (k, M*P)
-            d = np.maximum.reduce([hp[:, i: i + npoly] for i in range(0, hp.shape[1], npoly)])  # (k, P)
-            # d < 0: inside, and d is already exact; only points just outside need their edges
-            ki, pi = np.nonzero((d >= 0.0) & (d < cutoff))
-            if len(ki):
-                rel = p[ki, None, :] - self._poly_a[pi]                                      # (K, M, 2)
-                e = self._poly_e[pi]
-                t = np.clip(np.einsum("kmi,kmi->km", rel, e) / self._poly_ee[pi], 0.0, 1.0)
-                d[ki, pi] = np.sqrt(np.min(np.sum((rel - t[..., None] * e) ** 2, axis=2), axis=1))
-            out = np.min(d, axis=1)
-        if len(self._circ_ids):
-            dc = np.linalg.norm(p[:, None, :] - self._circ[None, :, :2], axis=2) - self._circ[None, :, 2]
-            out = np.minimum(out, np.min(dc, axis=1))
+        out = np.empty(len(p))
+        _distance.signed_distance(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), float(cutoff),
+                                  *self._k_polys, self._circ, *self._k_buckets, out)
         return out
+
+    def nearest_obstacle(self, points: np.ndarray) -> np.ndarray:
+        """``(k,)`` index (in :attr:`obstacles`) of the obstacle nearest each point ``(k, 2)`` (-1 with none);
+        compiled, as :meth:`signed_distance`."""
+        from formplan.geometry import _distance
+
+        p = np.asarray(points, float).reshape(-1, 2)
+        out = np.empty(len(p), np.int64)
+        _distance.nearest_index(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), *self._k_polys,
+                                self._circ, out)
+        ids = np.r_[self._poly_ids, self._circ_ids, -1]
+        return ids[out]        # out = -1 reads the appended -1
 
     # ----------------------------------------------------------------------------- one point, floats
     @property

@@ -35,14 +35,12 @@ from typing import Any
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
-from scipy import sparse
-from scipy.sparse import csgraph
 from scipy.spatial import ConvexHull, QhullError
 
 from formplan.planning.adapters import HeadingLimitedChecker
 from formplan.planning.problem import turn_in_place_twins
 from formplan.planning.cspace import CentreMap, Footprint, Reachability, heading_set, smallest_footprints
-from formplan.planning.regions import ConvexObstacles, Fit, Region, fit_formation, segment_region
+from formplan.planning.regions import ConvexObstacles, Fit, Region, fit_formation, objective_floor, segment_region
 from formplan.scenario.loader import Scenario
 from ompl_planners import (
     APFRRTstar,
@@ -245,6 +243,10 @@ class CentreChecker:
         self.threshold = float(threshold)
         b = cmap.world.bounds
         self._lo, self._hi = b[:, 0], b[:, 1]
+        # the compiled queries' fixed arguments: grid, its origin and cell, the bounds, the threshold
+        self._k = cmap.kernels
+        self._grid = (cmap.clearance, float(b[0, 0]), float(b[1, 0]), float(cmap.h))
+        self._box = (float(b[0, 0]), float(b[1, 0]), float(b[0, 1]), float(b[1, 1]), self.threshold)
 
     def is_valid_batch(self, v: np.ndarray) -> np.ndarray:
         p = np.atleast_2d(np.asarray(v, float))[:, :2]
@@ -252,18 +254,24 @@ class CentreChecker:
         return inside & (self.cmap.clearance_at(p) > self.threshold)
 
     def is_valid(self, v: np.ndarray) -> bool:
-        return bool(self.is_valid_batch(v)[0])
+        return bool(self._k.point_valid(*self._grid, *self._box, float(v[0]), float(v[1])))
 
     def motion_states(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         a, b = np.asarray(a, float)[:2], np.asarray(b, float)[:2]
         n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / (0.5 * self.cmap.h))))
         return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
 
+    def scan(self, a: np.ndarray, b: np.ndarray) -> tuple[bool, float]:
+        """``(motion_valid(a, b), smallest map clearance over motion_states(a, b))``, in one compiled pass."""
+        ok, low = self._k.motion_scan(*self._grid, *self._box, float(a[0]), float(a[1]), float(b[0]),
+                                      float(b[1]), 0.5 * self.cmap.h)
+        return bool(ok), float(low)
+
     def motion_valid(self, a: np.ndarray, b: np.ndarray) -> bool:
-        return bool(np.all(self.is_valid_batch(self.motion_states(a, b))))
+        return self.scan(a, b)[0]
 
     def clearance(self, v: np.ndarray) -> float:
-        return float(self.cmap.clearance_at(np.asarray(v, float)[None, :2])[0])
+        return float(self._k.bilinear(*self._grid, float(v[0]), float(v[1])))
 
     def clearance_and_direction(self, v: np.ndarray) -> tuple[float, np.ndarray]:
         c, d = self.cmap.clearance_and_direction(v)
@@ -289,6 +297,9 @@ class CentreCost:
     def __init__(self, cmap: CentreMap, want: float, weight: float, extra=None) -> None:
         self.cmap, self.want, self.weight = cmap, max(float(want), 1e-9), float(weight)
         self.extra = extra
+        (x0, _), (y0, _) = cmap.world.bounds
+        self._k = cmap.kernels
+        self._args = (cmap.D, float(x0), float(y0), float(cmap.h), self.want, self.weight)
 
     def penalty(self, points: np.ndarray) -> np.ndarray:
         """``(k,)`` ``w (1 - d / d_want)_+^2`` (plus the extra penalty) at ``points`` ``(k, 2)``."""
@@ -298,6 +309,8 @@ class CentreCost:
 
     def segment(self, a: np.ndarray, b: np.ndarray) -> float:
         """Cost of the straight motion ``a -> b`` (trapezoid rule, samples a cell apart)."""
+        if self.extra is None:   # compiled: the clearance term only
+            return float(self._k.segment_cost(*self._args, float(a[0]), float(a[1]), float(b[0]), float(b[1])))
         a, b = np.asarray(a, float)[:2], np.asarray(b, float)[:2]
         L = float(np.linalg.norm(b - a))
         n = max(1, int(math.ceil(L / self.cmap.h)))
@@ -342,6 +355,8 @@ class CentrePath:
         Planner iterations.
     tree:
         The centre's search tree.
+    method:
+        What found the path: ``"apfrrtstar"`` or ``"grid"``.
     """
 
     path: np.ndarray
@@ -351,6 +366,7 @@ class CentrePath:
     time_to_first_solution: float | None
     iterations: int | None
     tree: Any
+    method: str = "apfrrtstar"
 
 
 def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limit: float, seed: int,
@@ -386,7 +402,7 @@ def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limi
         ok = len(raw) > 0
         path = shortcut(raw, checker, cost) if ok else raw
         return CentrePath(path, raw, ok, "EXACT_SOLUTION" if ok else "INFEASIBLE",
-                          time.perf_counter() - t0 if ok else None, None, None)
+                          time.perf_counter() - t0 if ok else None, None, None, "grid")
     b = scenario.bounds
     space = make_point_space((float(b[0, 0]), float(b[1, 0])), (float(b[0, 1]), float(b[1, 1])))
     metric = SpaceMetric(space)
@@ -423,8 +439,9 @@ def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limi
 
 
 def grid_centre_path(cmap: CentreMap, cost: CentreCost, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """The cheapest 8-connected chain of free cells from ``start`` to ``goal`` under ``cost`` (Dijkstra);
-    ``(k, 2)`` centres [m] from ``start`` to ``goal``, empty when none.
+    """The cheapest 8-connected chain of free cells from ``start`` to ``goal`` under ``cost`` (A*, compiled:
+    an edge between neighbours costs the mean of their cells' ``1 + penalty`` times its length); ``(k, 2)``
+    centres [m] from ``start`` to ``goal``, empty when none.
 
     Parameters
     ----------
@@ -440,33 +457,13 @@ def grid_centre_path(cmap: CentreMap, cost: CentreCost, start: np.ndarray, goal:
     gc = cmap.nearest_free_cell(goal, free, 2 * cmap.h)
     if sc is None or gc is None:
         return np.zeros((0, 2))
-    ny, nx = free.shape
-    ids = -np.ones(free.shape, np.int64)
     rr, cc = np.nonzero(free)
-    ids[rr, cc] = np.arange(len(rr))
-    pen = 1.0 + cost.penalty(cmap.cell_centre(rr, cc))
-    src, dst, w = [], [], []
-    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r2, c2 = rr + di, cc + dj
-        ok = (r2 < ny) & (c2 >= 0) & (c2 < nx)
-        a, r2, c2 = np.flatnonzero(ok), r2[ok], c2[ok]
-        b = ids[r2, c2]
-        good = b >= 0
-        a, b = a[good], b[good]
-        src.append(a)
-        dst.append(b)
-        w.append(0.5 * (pen[a] + pen[b]) * cmap.h * math.hypot(di, dj))
-    src, dst, w = np.concatenate(src), np.concatenate(dst), np.concatenate(w)
-    g = sparse.coo_matrix((w, (src, dst)), shape=(len(rr), len(rr))).tocsr()
-    s_id, g_id = int(ids[sc]), int(ids[gc])
-    _, pred = csgraph.dijkstra(g, directed=False, indices=s_id, return_predecessors=True)
-    if pred[g_id] < 0 and g_id != s_id:
+    pen = np.full(free.shape, np.inf)
+    pen[rr, cc] = 1.0 + cost.penalty(cmap.cell_centre(rr, cc))
+    rows, cols = cmap.kernels.grid_astar(free, pen, float(cmap.h), sc[0], sc[1], gc[0], gc[1])
+    if len(rows) == 0:
         return np.zeros((0, 2))
-    chain = [g_id]
-    while chain[-1] != s_id:
-        chain.append(int(pred[chain[-1]]))
-    chain = np.array(chain[::-1])
-    pts = cmap.cell_centre(rr[chain], cc[chain])
+    pts = cmap.cell_centre(rows, cols)
     return np.vstack([np.asarray(start, float)[None, :2], pts, np.asarray(goal, float)[None, :2]])
 
 
@@ -500,7 +497,7 @@ def shortcut(path: np.ndarray, checker: CentreChecker, cost: CentreCost, patienc
     seg = np.array([cost.segment(a, b) for a, b in zip(p[:-1], p[1:])])
     cum = np.r_[0.0, np.cumsum(seg)]
     cmap = checker.cmap
-    low = np.array([np.min(cmap.clearance_at(checker.motion_states(a, b))) for a, b in zip(p[:-1], p[1:])])
+    low = np.array([checker.scan(a, b)[1] for a, b in zip(p[:-1], p[1:])])
     out = [0]
     i = 0
     n = len(p)
@@ -510,8 +507,8 @@ def shortcut(path: np.ndarray, checker: CentreChecker, cost: CentreCost, patienc
         while j < n and miss <= patience:
             floor = min(floor, low[j - 1])
             keeps = min(floor, cmap.cap) - 0.25 * cmap.h
-            if cost.segment(p[i], p[j]) <= cum[j] - cum[i] + 1e-9 and checker.motion_valid(p[i], p[j]) and \
-                    np.min(cmap.clearance_at(checker.motion_states(p[i], p[j]))) >= keeps:
+            ok, lowest = checker.scan(p[i], p[j])
+            if ok and lowest >= keeps and cost.segment(p[i], p[j]) <= cum[j] - cum[i] + 1e-9:
                 best, miss = j, 0
             else:
                 miss += 1
@@ -601,11 +598,17 @@ def shape_corridor(scenario: Scenario, centres: np.ndarray, clearance: float,
         cands = {round(_clip_heading(h, lo_h, hi_h), 9) for h in (a_in, a_out, a_mid, *along)}
         nominal = float(np.clip(s_start + (s_goal - s_start) * arc[k] / total, *m.scale_range))
         best, best_score = None, math.inf
-        for h in sorted(cands):
+        # nearest the path's tangent first; a heading whose score cannot beat the best even at the QP's
+        # least objective is not solved (the answer is the same: branch and bound)
+        floor = objective_floor(nominal, c[k], clearance)
+        for h in sorted(cands, key=lambda h: (abs(_wrap(h - a_mid)), h)):
+            turn = HEADING_WEIGHT * abs(_wrap(h - a_mid))   # ties go to the path's tangent
+            if best is not None and floor + turn >= best_score:
+                break
             fit = fit_formation(region, r, f.robot_radius, h, c[k], tuple(m.scale_range), nominal, clearance, sep,
                                 anisotropic=m.anisotropic_scale, max_shift=0.5 * float(segment_length))
-            score = fit.objective + HEADING_WEIGHT * abs(_wrap(h - a_mid))   # ties go to the path's tangent
-            if fit.ok and (best is None or score < best_score):
+            score = fit.objective + turn
+            if fit.ok and (best is None or score < best_score or (score == best_score and h < best.heading)):
                 best, best_score = fit, score
         if best is None:
             best = Fit(False, c[k].copy(), _clip_heading(a_out, lo_h, hi_h), np.full(2, nominal), -math.inf, math.inf)
@@ -903,6 +906,24 @@ def corridor_path(scenario: Scenario, settings: CorridorSettings, time_limit: fl
     if not centre.solved:
         return CorridorOutcome(empty, False, reach, centre,
                                message=f"the centre planner found no path ({centre.status})")
+    out = _corridor_along(scenario, settings, checker, reach, centre, head, tail)
+    if out.blocked and settings.centre_planner == "auto" and centre.method == "apfrrtstar":
+        # the tree's path leads the formation where its shape cannot follow: the grid's cheapest chain
+        grid = plan_centre(scenario, cmap, cost, 0.0, seed, stop_at_first, "grid", start=head[-1][:2],
+                           goal=tail[0][:2])
+        if grid.solved:
+            grid.tree, grid.iterations = centre.tree, centre.iterations
+            grid.status = f"{grid.status} (grid search; the APF-RRT* path's corridor stayed blocked)"
+            again = _corridor_along(scenario, settings, checker, reach, grid, head, tail)
+            out = again if not again.blocked else out
+    return out
+
+
+def _corridor_along(scenario: Scenario, settings: CorridorSettings, checker: Any, reach: Reachability,
+                    centre: CentrePath, head: list[np.ndarray], tail: list[np.ndarray]) -> CorridorOutcome:
+    """Steps 3-5 of the module docstring along one centre path: regions, shapes, the poses joined to
+    ``head`` and ``tail`` (the poses before and after the corridor), repaired, verified."""
+    m = scenario.mission
     shaped = shape_corridor(scenario, centre.path, float(m.clearance) + settings.slack, settings.segment_length)
     aniso = m.anisotropic_scale
     inner = [fit.pose(aniso) for fit in shaped.fits]

@@ -169,7 +169,8 @@ def distance_grid(world: World, xs: np.ndarray, ys: np.ndarray, cap: float) -> n
     or the map's edge, exact where below ``cap`` and ``cap`` elsewhere (float32).
 
     Each obstacle is evaluated only over the cells within ``cap`` of its bounding box, so the cost
-    is the area near obstacles, not the map's area times the number of obstacles.
+    is the area near obstacles, not the map's area times the number of obstacles (compiled:
+    :func:`formplan.planning._erode.distance_cells`).
 
     Parameters
     ----------
@@ -180,38 +181,16 @@ def distance_grid(world: World, xs: np.ndarray, ys: np.ndarray, cap: float) -> n
     cap:
         Distances at or beyond this [m] are reported as ``cap``.
     """
-    nx, ny = len(xs), len(ys)
-    h = float(xs[1] - xs[0]) if nx > 1 else 1.0
-    D = np.full((ny, nx), cap, dtype=np.float64)
-    x0, y0 = float(xs[0]), float(ys[0])
-    for o in world.obstacles:
-        if o.kind == "circle":
-            lo_b, hi_b = o.center - o.radius, o.center + o.radius
-        else:
-            lo_b, hi_b = o.vertices.min(axis=0), o.vertices.max(axis=0)
-        j0 = max(0, int(math.floor((lo_b[0] - cap - x0) / h)))
-        j1 = min(nx, int(math.ceil((hi_b[0] + cap - x0) / h)) + 1)
-        i0 = max(0, int(math.floor((lo_b[1] - cap - y0) / h)))
-        i1 = min(ny, int(math.ceil((hi_b[1] + cap - y0) / h)) + 1)
-        if j1 <= j0 or i1 <= i0:
-            continue
-        X = xs[None, j0:j1]
-        Y = ys[i0:i1, None]
-        if o.kind == "circle":
-            sd = np.hypot(X - o.center[0], Y - o.center[1]) - o.radius
-        else:
-            v = o.vertices
-            e = np.roll(v, -1, axis=0) - v
-            lens = np.linalg.norm(e, axis=1)
-            nrm = np.c_[e[:, 1], -e[:, 0]] / lens[:, None]          # outward (counter-clockwise vertices)
-            deep = np.full((i1 - i0, j1 - j0), -np.inf)
-            d2 = np.full((i1 - i0, j1 - j0), np.inf)
-            for (ax, ay), (ex, ey), (nxv, nyv), L in zip(v, e, nrm, lens):
-                deep = np.maximum(deep, nxv * (X - ax) + nyv * (Y - ay))
-                t = np.clip(((X - ax) * ex + (Y - ay) * ey) / (L * L), 0.0, 1.0)
-                d2 = np.minimum(d2, (X - ax - t * ex) ** 2 + (Y - ay - t * ey) ** 2)
-            sd = np.where(deep < 0.0, deep, np.sqrt(d2))
-        np.minimum(D[i0:i1, j0:j1], sd, out=D[i0:i1, j0:j1])
+    from formplan.planning._erode import distance_cells  # numba: loaded with the first map
+
+    D = np.full((len(ys), len(xs)), cap, dtype=np.float64)
+    polys = [o.vertices for o in world.obstacles if o.kind != "circle"]
+    m = max((len(v) for v in polys), default=1)
+    verts, counts = np.zeros((len(polys), m, 2)), np.array([len(v) for v in polys], np.int64)
+    for k, v in enumerate(polys):
+        verts[k, :len(v)] = v
+    circ = np.array([[*o.center, o.radius] for o in world.obstacles if o.kind == "circle"], float).reshape(-1, 3)
+    distance_cells(np.asarray(xs, float), np.asarray(ys, float), float(cap), verts, counts, circ, D)
     (bx0, bx1), (by0, by1) = world.bounds
     edge = np.minimum(np.minimum(xs[None, :] - bx0, bx1 - xs[None, :]),
                       np.minimum(ys[:, None] - by0, by1 - ys[:, None]))
@@ -237,7 +216,7 @@ class Reachability:
         ``[[xmin, xmax], [ymin, ymax]]`` of the goal's component [m].
     boundary_obstacles:
         Indices of the obstacles that bound the goal's component (most cells first); -1 stands for
-        the map's edge.
+        the map's edge. Found only when the goal is unreachable (empty otherwise).
     """
 
     reachable: bool
@@ -416,21 +395,26 @@ class CentreMap:
         v:
             ``(2,)`` centre [m].
         """
-        p = np.asarray(v, float)[:2]
-        e = 0.5 * self.h
-        c = self.clearance_at(np.array([p, p + [e, 0], p - [e, 0], p + [0, e], p - [0, e]]))
-        g = np.array([c[1] - c[2], c[3] - c[4]])
-        n = float(np.hypot(*g))
-        return float(c[0]), (g / n if n > 1e-12 else np.array([1.0, 0.0]))
+        (x0, _), (y0, _) = self.world.bounds
+        c, gx, gy = self.kernels.value_and_gradient(self.clearance, x0, y0, self.h, float(v[0]), float(v[1]))
+        n = math.hypot(gx, gy)
+        return c, (np.array([gx / n, gy / n]) if n > 1e-12 else np.array([1.0, 0.0]))
+
+    @property
+    def kernels(self):
+        """The compiled per-query kernels (:mod:`formplan.planning._centre`, numba: loaded at first use)."""
+        from formplan.planning import _centre
+
+        return _centre
 
     def segment_min_clearance(self, a: np.ndarray, b: np.ndarray, step: float | None = None) -> float:
         """Smallest map clearance [m] along the segment ``a -> b`` sampled every ``step`` (default
         half a cell)."""
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        step = step or 0.5 * self.h
-        n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
-        t = np.linspace(0.0, 1.0, n + 1)[:, None]
-        return float(np.min(self.clearance_at(a + t * (b - a))))
+        (x0, x1), (y0, y1) = self.world.bounds
+        _, low = self.kernels.motion_scan(self.clearance, x0, y0, self.h, x0, y0, x1, y1, -math.inf,
+                                          float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                                          float(step or 0.5 * self.h))
+        return low
 
     def free(self, threshold: float = 0.0) -> np.ndarray:
         """``(ny, nx)`` cells whose clearance exceeds ``threshold`` [m]."""
@@ -493,7 +477,8 @@ class CentreMap:
             rows, cols = np.nonzero(comp)
             extent = np.array([[self.xs[cols.min()] - self.h / 2, self.xs[cols.max()] + self.h / 2],
                                [self.ys[rows.min()] - self.h / 2, self.ys[rows.max()] + self.h / 2]])
-            bounding = self._bounding_obstacles(comp)
+            reachable = bool(ls and ls == lg)
+            bounding = () if reachable else self._bounding_obstacles(comp)   # for the message only
         else:
             extent = np.array([[goal[0], goal[0]], [goal[1], goal[1]]], float)
             bounding = ()
@@ -511,11 +496,10 @@ class CentreMap:
         pts = self.cell_centre(rows, cols)
         ids = np.full(len(pts), -1, np.int64)
         if self.world.obstacles:
-            near = self.world.nearest(pts)
             (bx0, bx1), (by0, by1) = self.world.bounds
             edge_d = np.minimum(np.minimum(pts[:, 0] - bx0, bx1 - pts[:, 0]),
                                 np.minimum(pts[:, 1] - by0, by1 - pts[:, 1]))
-            ids = np.where(near.distance <= edge_d, near.obstacle, -1)
+            ids = np.where(self.world.signed_distance(pts) <= edge_d, self.world.nearest_obstacle(pts), -1)
         uniq, counts = np.unique(ids, return_counts=True)
         order = np.argsort(-counts, kind="stable")
         return tuple(int(u) for u in uniq[order])

@@ -11,6 +11,7 @@ and returns a :class:`PlanResult` whose path has been re-checked state by state 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import time
 from dataclasses import dataclass
@@ -240,7 +241,21 @@ def verify_path(checker: Any, path: np.ndarray, reach: float, step: float) -> tu
     if len(samples) == 0:
         return False, float("nan"), samples
     valid = bool(np.all(checker.is_valid_batch(samples)))
-    return valid, float(np.min(clearances(checker, samples))), samples
+    return valid, smallest_clearance(checker, samples), samples
+
+
+def smallest_clearance(checker: Any, states: np.ndarray, near: float = 1.0) -> float:
+    """The smallest clearance [m] over ``(k, d)`` states, exact.
+
+    A checker whose ``clearance_batch`` takes a ``cutoff`` measures only what lies within ``near`` [m]
+    exactly (far obstacles cost a bound, not a distance): the minimum is exact when it is below
+    ``near``, and only a path that keeps farther from everything is measured again in full.
+    """
+    batch = getattr(checker, "clearance_batch", None)
+    if batch is None or "cutoff" not in inspect.signature(batch).parameters:
+        return float(np.min(clearances(checker, states)))
+    low = float(np.min(batch(states, cutoff=near)))
+    return low if low < near else float(np.min(batch(states)))
 
 
 def mission_clearance(scenario: Scenario) -> float:

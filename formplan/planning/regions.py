@@ -17,6 +17,7 @@ scales as close to the nominal as possible (a quadratic term).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -255,6 +256,21 @@ class Fit:
         return np.array(v, float)
 
 
+def objective_floor(nominal: float, centre: np.ndarray, target_margin: float, centre_weight: float = 1e-3) -> float:
+    """The least objective :func:`fit_formation` can report for these arguments, at any heading and in any
+    region: its value at the unconstrained optimum (nominal scales, the centre where asked, the whole
+    target margin), constants dropped as the solver drops them."""
+    c = np.asarray(centre, float)
+    return -2.0 * nominal * nominal - centre_weight * float(c @ c) - MARGIN_WEIGHT * float(target_margin)
+
+
+@functools.lru_cache(maxsize=8)
+def _objective_matrix(cw: float) -> sparse.csc_matrix:
+    """The upper triangle of :func:`fit_formation`'s ``P`` (``(s_x - s0)^2 + (s_y - s0)^2 + (s_x - s_y)^2
+    + cw |b|^2``, doubled), built once per centre weight."""
+    return sparse.csc_matrix(np.triu(np.diag([4.0, 4.0, 2 * cw, 2 * cw, 0.0]) + np.diag([-2.0, 0, 0, 0], 1)))
+
+
 def fit_formation(region: Region, r: np.ndarray, radius: float, heading: float, centre: np.ndarray,
                   scale_range: tuple[float, float], nominal: float, target_margin: float,
                   min_separation: float, anisotropic: bool = False, centre_weight: float = 1e-3,
@@ -323,6 +339,17 @@ def fit_formation(region: Region, r: np.ndarray, radius: float, heading: float, 
         rows.append(np.array([[1.0, -1.0, 0, 0, 0]]))                 # s_x = s_y
         lows.append(np.zeros(1))
         ups.append(np.zeros(1))
+    cx = np.asarray(centre, float)
+    cw = float(centre_weight)
+    # the unconstrained optimum: nominal scales, the centre where asked, the whole target margin. When it
+    # is feasible it is the QP's unique minimiser (every other term is a square, zero there), so no solver
+    # is needed: the common case in open space
+    s0 = float(nominal)
+    if lo_s <= s0 <= hi_s and (not anisotropic or bool(np.all(nrm[tight] * s0 >= min_separation))):
+        margin = float(np.min(region.depth((r * s0) @ np.array([u, v]) + cx))) - radius
+        if margin >= target_margin:
+            return Fit(True, cx.copy(), float(heading), np.array([s0, s0]), margin,
+                       objective_floor(s0, cx, target_margin, cw))
     bl = np.array([lo_s, lo_s, -np.inf, -np.inf, -np.inf])
     bu = np.array([hi_s, hi_s, np.inf, np.inf, float(target_margin)])
     if max_shift is not None:
@@ -332,10 +359,6 @@ def fit_formation(region: Region, r: np.ndarray, radius: float, heading: float, 
     lows.append(bl)
     ups.append(bu)
     lo_c, up_c = np.concatenate(lows), np.concatenate(ups)
-    cw = float(centre_weight)
-    P = sparse.csc_matrix(np.array([[4.0, -2.0, 0, 0, 0], [-2.0, 4.0, 0, 0, 0], [0, 0, 2 * cw, 0, 0],
-                                    [0, 0, 0, 2 * cw, 0], [0, 0, 0, 0, 0]]))
-    cx = np.asarray(centre, float)
     q = np.array([-2.0 * nominal, -2.0 * nominal, -2 * cw * cx[0], -2 * cw * cx[1], -MARGIN_WEIGHT])
     # Clarabel's form: A x + s = b, s in cones; two-sided rows split, equal ends are equalities
     Ad = np.vstack(rows)
@@ -347,7 +370,7 @@ def fit_formation(region: Region, r: np.ndarray, radius: float, heading: float, 
     cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(hi_rows.sum() + lo_rows.sum()))]
     opts = clarabel.DefaultSettings()
     opts.verbose = False
-    sol = clarabel.DefaultSolver(sparse.triu(P, format="csc"), q, Ac, bc, cones, opts).solve()
+    sol = clarabel.DefaultSolver(_objective_matrix(cw), q, Ac, bc, cones, opts).solve()
     ok = str(sol.status) == "Solved" and np.all(np.isfinite(sol.x))
     if not ok:
         return Fit(False, cx.copy(), float(heading), np.array([lo_s, lo_s]), -np.inf, np.inf)
