@@ -11,7 +11,7 @@ success (a verified path), wall time to the first verified path [s], raw and smo
 length [m] against a lower bound, the smallest robot-obstacle clearance along the smoothed path [m],
 and the narrow places the corridor planner names.
 
-The lower bound is the shortest centre path at the smallest footprint: Dijkstra over the centre map's
+The lower bound is the shortest centre path at the smallest footprint: A* over the centre map's
 free cells with no clearance cost (``formplan.planning.corridor.grid_centre_path`` with a zero
 weight), shortened by the same shortcutting; cells are a few centimetres coarse, so it is a close
 estimate, not a proof.

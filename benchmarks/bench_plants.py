@@ -16,7 +16,8 @@ it runs what a user of ``formplan plan`` gets, through the same public entry poi
   and whose smoothed samples are all valid; *driven* is the smoothed centre path's length, set
   against the plant's lower bound from ``index.json`` (reduced by the distance at which the path
   stops short of the goal, within the goal tolerance); *clearance* the smallest robot-obstacle
-  distance along the smoothed path (the raw path's when smoothing was skipped).
+  distance along the smoothed path (the raw path's when smoothing was skipped); *smooth* the
+  smoothing's wall time.
 * a walled-off plant: ``formplan check`` and ``formplan plan`` as commands (in this process), timed
   wall to wall with their exit codes: the target is exit 1 within 2 s, before the time limit.
 
@@ -79,6 +80,7 @@ class Run:
     lower_bound: float | None = None
     ratio: float | None = None
     min_clearance: float | None = None
+    smooth_time: float | None = None
     check_exit: int | None = None
     check_time: float | None = None
     plan_exit: int | None = None
@@ -121,7 +123,9 @@ def run_reachable(path: Path, meta: dict, kind: str, planner: str | None, time_l
         return r
     driven, r.min_clearance = res.length, res.min_clearance
     if sc.planner.smooth:
+        t0 = time.perf_counter()
         sm = smooth_path(res.path, prob.checker, prob.reach, SmoothingSettings.for_scenario(sc))
+        r.smooth_time = time.perf_counter() - t0
         driven, r.min_clearance = sm.length_after, sm.min_clearance_after
         if not sm.valid:
             r.success, r.message = False, "smoothed path has invalid samples"
@@ -160,8 +164,8 @@ def row(r: Run, time_limit: float) -> str:
                        f"plan exit {r.plan_exit} in {r.plan_time:.2f} s (limit {time_limit:g} s)")
     return head + (f"{r.obstacles:>5} {_f(r.iterations, 'd'):>6} {r.status:<21} "
                    f"{_f(r.time_to_first_solution, '.3f'):>7} {_f(r.driven_length, '.1f'):>9} "
-                   f"{_f(r.lower_bound, '.1f'):>8} {_f(r.ratio, '.3f'):>6} {_f(r.min_clearance, '.3f'):>9}"
-                   + (f"  {r.message}" if r.message else ""))
+                   f"{_f(r.lower_bound, '.1f'):>8} {_f(r.ratio, '.3f'):>6} {_f(r.min_clearance, '.3f'):>9} "
+                   f"{_f(r.smooth_time, '.3f'):>8}" + (f"  {r.message}" if r.message else ""))
 
 
 def print_table(runs: list[Run], time_limit: float, out=None) -> None:
@@ -169,7 +173,7 @@ def print_table(runs: list[Run], time_limit: float, out=None) -> None:
     out = out or sys.stdout
     print(f"{'plant':<17} {'map':<6} {'n':>2} {'ok':<3} {'obst':>5} {'iters':>6} {'status':<21} {'ttfs s':>7} "
           f"{'driven m':>9} "
-          f"{'bound m':>8} {'ratio':>6} {'min clr m':>9}", file=out)
+          f"{'bound m':>8} {'ratio':>6} {'min clr m':>9} {'smooth s':>8}", file=out)
     for r in runs:
         print(row(r, time_limit), file=out)
 
@@ -185,6 +189,7 @@ def summary(runs: list[Run]) -> dict:
     solved_ttfs = [t for t in ttfs if math.isfinite(t)]
     ratios = [r.ratio for r in reach if r.success and r.ratio is not None]
     clear = [r.min_clearance for r in reach if r.success and r.min_clearance is not None]
+    smooth = [r.smooth_time for r in reach if r.smooth_time is not None]
     doc = {
         "reachable_runs": len(reach),
         "solved_within_10s": len(solved),
@@ -194,6 +199,8 @@ def summary(runs: list[Run]) -> dict:
         "median_length_ratio": statistics.median(ratios) if ratios else None,
         "worst_length_ratio": max(ratios) if ratios else None,
         "min_clearance_m": min(clear) if clear else None,
+        "median_smooth_s": statistics.median(smooth) if smooth else None,
+        "max_smooth_s": max(smooth) if smooth else None,
         "walled_runs": len(walled),
         "walled_check_exit1_within_2s": sum(r.check_exit == 1 and r.check_time <= UNREACHABLE_WITHIN for r in walled),
         "walled_plan_exit1_within_2s": sum(r.success for r in walled),
@@ -220,6 +227,8 @@ def print_summary(s: dict, out=None) -> None:
     print(f"driven length / lower bound    median {_f(s['median_length_ratio'], '.3f')}, worst "
           f"{_f(s['worst_length_ratio'], '.3f')} (solved runs)", file=out)
     print(f"min robot-obstacle clearance   {_f(s['min_clearance_m'], '.3f')} m (solved runs)", file=out)
+    print(f"smoothing                      median {_f(s['median_smooth_s'], '.3f')} s, longest "
+          f"{_f(s['max_smooth_s'], '.3f')} s (target <= 0.3 s)", file=out)
     print(f"walled-off goals, exit 1 within {UNREACHABLE_WITHIN:g} s: formplan check "
           f"{s['walled_check_exit1_within_2s']}/{s['walled_runs']}, formplan plan "
           f"{s['walled_plan_exit1_within_2s']}/{s['walled_runs']} (target: all)", file=out)

@@ -72,6 +72,9 @@ class CorridorSettings:
         Centre map cell size [m] (``None``: chosen from the map's area).
     centre_time:
         Most seconds the centre's APF-RRT* runs (it stops earlier at the first solution when asked).
+        The default, 0.5 s, is where the generated suite's median time to a first path is least: the
+        tree finds most centre paths within 0.05-0.5 s, and the grid's search answers the rest in
+        about 0.1 s (``python benchmarks/bench_plants.py``).
     clearance_weight:
         ``w`` of the centre's cost [-].
     segment_length:
@@ -85,9 +88,9 @@ class CorridorSettings:
         The fits seek ``mission.clearance + slack`` [m]: headroom for the smoother, whose corner cuts
         and blended turns bring robots a little closer than the waypoints do.
     centre_planner:
-        ``"apfrrtstar"``: APF-RRT* in the plane; ``"grid"``: Dijkstra over the centre map's free cells
+        ``"apfrrtstar"``: APF-RRT* in the plane; ``"grid"``: A* over the centre map's free cells
         under the same cost; ``"auto"``: APF-RRT*, and the grid search when it finds no path in
-        ``centre_time``.
+        ``centre_time`` or when the corridor along its path stays blocked.
     extra_cost:
         A further penalty of the centre's cost, ``f(points (k, 2)) -> (k,)`` [-], added to the clearance
         term (a search's predicted dose rate, say); None: none.
@@ -95,7 +98,7 @@ class CorridorSettings:
 
     heading_step: float = math.radians(10.0)
     resolution: float | None = None
-    centre_time: float = 1.0
+    centre_time: float = 0.5
     clearance_weight: float = 4.0
     segment_length: float | None = None
     max_splits: int = 3
