@@ -4,8 +4,14 @@ map) costs a few bounding-box tests per obstacle, not an ``(points, edges)`` mat
 
 The arithmetic per point is :meth:`~formplan.geometry.world.World.distance_one`'s, on the same edge
 numbers, with one difference: a disc's distance is ``sqrt(dx^2 + dy^2) - r`` (Python's ``math.hypot`` has
-no compiled twin), so a disc's answer can differ from it in the last bit. Imported (compiled, or loaded
-from numba's cache) when a world first measures a batch.
+no compiled twin), so a disc's answer can differ from it in the last bit. With a finite cutoff, each
+point visits only the polygons listed in the uniform-grid buckets that its cutoff square meets
+(:func:`buckets`). Imported (compiled, or loaded from numba's cache) when a world first measures a batch.
+
+The per-polygon formula is also written out in :mod:`ompl_planners.apfrrtstar.planar` (the engine's
+kernels, which cannot import this package). It is not shared on purpose: numba's disk cache is keyed on
+the caller's own file, so a kernel here calling a jitted helper defined there would keep running a stale
+compiled copy after that file changed.
 """
 
 from __future__ import annotations
@@ -141,27 +147,7 @@ def nearest_index(px, py, pbox, pedge, pcount, circ, out):
         x, y = px[i], py[i]
         best, arg = math.inf, -1
         for k in range(P):
-            gx = pbox[k, 0] - x if x < pbox[k, 0] else (x - pbox[k, 1] if x > pbox[k, 1] else 0.0)
-            gy = pbox[k, 2] - y if y < pbox[k, 2] else (y - pbox[k, 3] if y > pbox[k, 3] else 0.0)
-            if (gx > 0.0 or gy > 0.0) and (best <= 0.0 or gx * gx + gy * gy >= best * best):
-                continue         # outside the box: the gap bounds the distance from below
-            h = -math.inf
-            for e in range(pcount[k]):
-                h = max(h, pedge[k, e, 5] * x + pedge[k, e, 6] * y - pedge[k, e, 7])
-            if h >= best:
-                continue
-            if h < 0.0:
-                d = h
-            else:
-                d2 = math.inf
-                for e in range(pcount[k]):
-                    rx, ry = x - pedge[k, e, 0], y - pedge[k, e, 1]
-                    ex, ey = pedge[k, e, 2], pedge[k, e, 3]
-                    t = (rx * ex + ry * ey) / pedge[k, e, 4]
-                    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-                    dx, dy = rx - t * ex, ry - t * ey
-                    d2 = min(d2, dx * dx + dy * dy)
-                d = math.sqrt(d2)
+            d = _polygon(x, y, k, best, pbox, pedge, pcount)   # inf unless it is nearer than best
             if d < best:
                 best, arg = d, k
         for k in range(circ.shape[0]):
