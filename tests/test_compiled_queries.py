@@ -35,7 +35,7 @@ EXACT = WORLD.nearest(EXACT_POINTS)
 
 
 # ------------------------------------------------------------------------------------------ the world
-@pytest.mark.parametrize("cutoff", [0.0, 0.05, 0.3, 1.0, 4.0, 50.0, math.inf])
+@pytest.mark.parametrize("cutoff", [-0.4, 0.0, 0.05, 0.3, 1.0, 4.0, 50.0, math.inf])
 def test_batched_distance_is_exact_below_the_cutoff_and_a_bound_above(cutoff):
     d = WORLD.signed_distance(EXACT_POINTS, cutoff=cutoff)
     below = d < cutoff
@@ -52,7 +52,7 @@ def test_batched_distance_on_one_thread_and_on_all_agrees():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(-5, 65), st.floats(-5, 45)), min_size=1, max_size=40), st.floats(0.0, 6.0))
+@given(st.lists(st.tuples(st.floats(-5, 65), st.floats(-5, 45)), min_size=1, max_size=40), st.floats(-1.0, 6.0))
 def test_bucketed_distance_against_the_exact_one(points, cutoff):
     p = np.array(points)
     exact = WORLD.nearest(p).distance

@@ -62,10 +62,11 @@ def _one(x, y, cutoff, pbox, pedge, pcount, circ, grid, start, items):
     bx0 = bx1 = by0 = by1 = 0
     bucketed = P > 0 and cutoff < math.inf
     if bucketed:
-        bx0 = min(max(int(math.floor((x - cutoff - gx0) / cell)), 0), nbx - 1)
-        bx1 = min(max(int(math.floor((x + cutoff - gx0) / cell)), 0), nbx - 1)
-        by0 = min(max(int(math.floor((y - cutoff - gy0) / cell)), 0), nby - 1)
-        by1 = min(max(int(math.floor((y + cutoff - gy0) / cell)), 0), nby - 1)
+        half = max(cutoff, 0.0)  # a polygon the point is inside has its box over the point's own cell
+        bx0 = min(max(int(math.floor((x - half - gx0) / cell)), 0), nbx - 1)
+        bx1 = min(max(int(math.floor((x + half - gx0) / cell)), 0), nbx - 1)
+        by0 = min(max(int(math.floor((y - half - gy0) / cell)), 0), nby - 1)
+        by1 = min(max(int(math.floor((y + half - gy0) / cell)), 0), nby - 1)
         bucketed = (bx1 - bx0 + 1) * (by1 - by0 + 1) * 4 < P   # else every polygon is as cheap
     if bucketed:
         for by in range(by0, by1 + 1):

@@ -8,8 +8,10 @@
 2. **The centre's path.** APF-RRT* (:class:`ompl_planners.APFRRTstar`) plans the centre in the plane,
    a centre being valid where the map's clearance is positive, with a clearance-aware cost: a
    motion costs its length times ``1 + w (1 - d / d_want)_+^2``, ``d`` the centre's distance to the
-   nearest obstacle along it and ``d_want`` the distance the nominal formation needs. The path is
-   then shortcut wherever the straight segment is valid and costs no more.
+   nearest obstacle along it and ``d_want`` the distance the nominal formation needs. When the tree
+   finds no path in ``centre_time``, an A* over the map's free cells under the same cost does
+   (:func:`grid_centre_path`). The path is then shortcut wherever the straight segment is valid and
+   costs no more. The map's queries are compiled (:mod:`formplan.planning._centre`).
 3. **Convex regions.** The path is cut into pieces no longer than ``segment_length`` and each
    piece gets a convex obstacle-free region (:func:`~formplan.planning.regions.segment_region`).
 4. **The shape.** At each waypoint the formation's affine transform is the QP
@@ -20,8 +22,9 @@
    in it. The places where ``mission.clearance`` could not be kept are reported.
 5. **Verification.** The start and goal poses are joined to the farthest waypoints they reach by a
    straight motion; every motion is checked with the footprint checker, a failing one is split at
-   a re-fitted midpoint, and the whole path is re-checked at fine resolution. When that fails the
-   planner says so (and :func:`plan_corridor` falls back to the pose-space APF-RRT*).
+   a re-fitted midpoint, and the whole path is re-checked at fine resolution. When a motion stays
+   blocked along the tree's centre path, steps 3-5 run again along the grid's (A*) centre path; when
+   that fails too the planner says so (and :func:`plan_corridor` falls back to the pose-space APF-RRT*).
 """
 
 from __future__ import annotations
@@ -925,7 +928,8 @@ def corridor_path(scenario: Scenario, settings: CorridorSettings, time_limit: fl
 def _corridor_along(scenario: Scenario, settings: CorridorSettings, checker: Any, reach: Reachability,
                     centre: CentrePath, head: list[np.ndarray], tail: list[np.ndarray]) -> CorridorOutcome:
     """Steps 3-5 of the module docstring along one centre path: regions, shapes, the poses joined to
-    ``head`` and ``tail`` (the poses before and after the corridor), repaired, verified."""
+    ``head`` and ``tail`` (the poses before and after the corridor), their motions checked and repaired
+    (the fine re-check of the whole path is the caller's)."""
     m = scenario.mission
     shaped = shape_corridor(scenario, centre.path, float(m.clearance) + settings.slack, settings.segment_length)
     aniso = m.anisotropic_scale
