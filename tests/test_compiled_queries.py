@@ -274,3 +274,27 @@ def test_shape_corridor_picks_the_heading_an_exhaustive_search_picks():
             if g.ok and (best is None or score < best[0] - 1e-9):
                 best = (score, h)
         assert best is not None and fit.heading == pytest.approx(best[1], abs=1e-12)
+
+
+def test_segment_regions_skip_only_obstacles_beyond_their_reach():
+    """segment_region asks only for obstacles whose box lies within its reach: the same region as
+    asking for every obstacle."""
+    from formplan.planning.regions import ConvexObstacles, segment_region
+
+    obstacles = ConvexObstacles(WORLD)
+    every = obstacles.nearest_to_segment
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        a = rng.uniform([0, 0], [60, 40])
+        b, half = a + rng.normal(0, 3, 2), rng.uniform(1.5, 6.0)
+        near = segment_region(obstacles, a, b, half, WORLD.bounds)
+        obstacles.nearest_to_segment = lambda p, q, within=None: every(p, q)
+        try:
+            full = segment_region(obstacles, a, b, half, WORLD.bounds)
+        finally:
+            obstacles.nearest_to_segment = every
+        # the same half-planes (to rounding: numpy's products over fewer rows may round differently)
+        np.testing.assert_array_equal(near.obstacles, full.obstacles)
+        np.testing.assert_allclose(near.normals, full.normals, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(near.offsets, full.offsets, rtol=0, atol=1e-9)
+        assert len(every(a, b, within=half)[0]) < len(WORLD.obstacles)   # it did skip some

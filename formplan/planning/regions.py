@@ -86,9 +86,23 @@ class ConvexObstacles:
         self.poly = np.array(padded).reshape(-1, m, 2)
         self.circ_ids = np.array([i for i, _, _ in circs], np.int64)
         self.circ = np.array([[*c, r] for _, c, r in circs], float).reshape(-1, 3)
+        # bounding boxes (lo (2,), hi (2,)) per obstacle: a segment farther than a query's range from
+        # a box is farther from the obstacle in it
+        self._poly_lo, self._poly_hi = self.poly.min(axis=1), self.poly.max(axis=1)
+        self._circ_lo, self._circ_hi = self.circ[:, :2] - self.circ[:, 2:], self.circ[:, :2] + self.circ[:, 2:]
 
-    def nearest_to_segment(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest pair between the segment ``a -> b`` and every obstacle.
+    @staticmethod
+    def _near_boxes(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray, within: float) -> np.ndarray:
+        """Indices of the boxes ``[lo, hi]`` within ``within`` [m] of the segment's own box."""
+        if not math.isfinite(within):
+            return np.arange(len(lo))
+        gap = np.maximum(np.maximum(lo - np.maximum(a, b), np.minimum(a, b) - hi), 0.0)   # (k, 2)
+        return np.flatnonzero(np.einsum("ki,ki->k", gap, gap) <= within * within)
+
+    def nearest_to_segment(self, a: np.ndarray, b: np.ndarray, within: float = math.inf
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest pair between the segment ``a -> b`` and every obstacle (every one whose bounding box
+        lies within ``within`` [m] of the segment's: the others are farther than that).
 
         Returns
         -------
@@ -101,8 +115,10 @@ class ConvexObstacles:
         """
         a, b = np.asarray(a, float), np.asarray(b, float)
         ids, dist, ps, po = [], [], [], []
-        if len(self.poly_ids):
-            v = self.poly                                             # (P, M, 2)
+        sel_p = self._near_boxes(self._poly_lo, self._poly_hi, a, b, within)
+        sel_c = self._near_boxes(self._circ_lo, self._circ_hi, a, b, within)
+        if len(sel_p):
+            v = self.poly[sel_p]                                      # (P, M, 2)
             e = np.roll(v, -1, axis=1) - v
             # polygon vertices to the segment
             ab = b - a
@@ -137,12 +153,12 @@ class ConvexObstacles:
             nrm = np.stack([e[..., 1], -e[..., 0]], axis=-1)          # outward for counter-clockwise
             inside = np.all(np.sum((a - v) * nrm, axis=-1) <= 0, axis=1)
             best_d = np.where(hit | inside, 0.0, best_d)
-            ids.append(self.poly_ids)
+            ids.append(self.poly_ids[sel_p])
             dist.append(best_d)
             ps.append(best_s)
             po.append(best_o)
-        if len(self.circ_ids):
-            c, r = self.circ[:, :2], self.circ[:, 2]
+        if len(sel_c):
+            c, r = self.circ[sel_c, :2], self.circ[sel_c, 2]
             ab = b - a
             L2 = max(float(ab @ ab), 1e-300)
             t = np.clip(((c - a) @ ab) / L2, 0.0, 1.0)
@@ -150,7 +166,7 @@ class ConvexObstacles:
             vec = c - q
             n = np.linalg.norm(vec, axis=1)
             u = np.where(n[:, None] > 1e-12, vec / np.maximum(n, 1e-300)[:, None], 0.0)
-            ids.append(self.circ_ids)
+            ids.append(self.circ_ids[sel_c])
             dist.append(np.maximum(n - r, 0.0))
             ps.append(q)
             po.append(c - u * r[:, None])
@@ -201,8 +217,9 @@ def segment_region(obstacles: ConvexObstacles, a: np.ndarray, b: np.ndarray, hal
     hi = np.minimum(np.maximum(a, b) + half_size, bounds[:, 1])
     N, h = box_halfplanes(lo, hi)
     normals, offsets, owners = list(N), list(h), [-1] * 4
-    ids, dist, ps, po = obstacles.nearest_to_segment(a, b)
-    keep = (dist > 1e-9) & (dist < half_size * math.sqrt(2.0) + 1e-9)
+    reach = half_size * math.sqrt(2.0) + 1e-9   # the farthest an obstacle that can shape the region is
+    ids, dist, ps, po = obstacles.nearest_to_segment(a, b, within=reach)
+    keep = (dist > 1e-9) & (dist < reach)
     ids, dist, ps, po = ids[keep], dist[keep], ps[keep], po[keep]
     order = np.argsort(dist, kind="stable")
     ids, dist, ps, po = ids[order], dist[order], ps[order], po[order]
