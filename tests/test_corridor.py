@@ -217,3 +217,17 @@ def test_the_corridor_planner_reuses_a_centre_map_built_with_its_settings(monkey
     assert res.solved and built == []  # the given map fits the default settings: not built again
     plan(sc, "corridor", seed=7, centre=given, resolution=2 * given.h, time_limit=2.0)
     assert built == [(math.radians(10.0), 2 * given.h)]  # another resolution: its own map
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_paper_plant_corridor_path_keeps_the_mission_clearance(seed):
+    """The passage allows 0.41 m at scale 0.4, so every robot keeps mission.clearance (0.3 m) along the
+    whole raw path, the gap's entry included: there a straight interpolation of the shrinking used to cut
+    to 0.26 m (seed 3) before the motion was split at a re-fitted midpoint."""
+    sc = load_scenario("paper-plant")
+    res = plan(sc, time_limit=10, seed=seed, stop_at_first=True)
+    assert res.solved and res.planner == "corridor"
+    samples = fine_samples(res.path, float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1))), res.check_step)
+    assert float(np.min(sc.checker.clearance_batch(samples))) >= sc.mission.clearance - 1e-6
+    assert res.min_clearance >= sc.mission.clearance - 1e-6

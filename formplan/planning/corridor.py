@@ -731,10 +731,36 @@ def connect_ends(checker: Any, start: np.ndarray, goal: np.ndarray, poses: list[
     return [start, *inner, goal]
 
 
+def _motion_clearance(checker: Any, x: np.ndarray, y: np.ndarray, keep: float) -> float:
+    """The smallest clearance [m] along the motion ``x -> y``, exact below ``keep`` (``keep`` above it)."""
+    return min(float(np.min(checker.clearance_batch(checker.motion_states(x, y), cutoff=keep))), keep)
+
+
+def _split_thin(scenario: Scenario, checker: Any, x: np.ndarray, y: np.ndarray, region: Region | None,
+                clearance: float, keep: float) -> np.ndarray | None:
+    """A re-fitted midpoint for the valid motion ``x -> y`` when the motion comes closer to an obstacle
+    than ``keep`` [m] (or than its ends, where they are closer) by more than a millimetre, as a straight
+    interpolation of heading and scale does that cuts into a door's entry before the formation has
+    shrunk; ``None`` when the motion keeps its distance or no midpoint makes both halves keep more."""
+    if keep <= 0.0 or region is None or getattr(checker, "clearance_batch", None) is None:
+        return None
+    want = min(keep, float(np.min(checker.clearance_batch(np.array([x, y]), cutoff=keep))))
+    low = _motion_clearance(checker, x, y, keep)
+    if low >= want - 1e-3:
+        return None
+    mid = _midpoint_fit(scenario, x, y, region, clearance)
+    if not (checker.is_valid(mid) and checker.motion_valid(x, mid) and checker.motion_valid(mid, y)):
+        return None
+    better = min(_motion_clearance(checker, x, mid, keep), _motion_clearance(checker, mid, y, keep))
+    return mid if better > low + 1e-3 else None
+
+
 def repair(scenario: Scenario, checker: Any, poses: list[np.ndarray], regions_of: list[Region | None],
-           clearance: float, depth: int) -> tuple[list[np.ndarray], list[int]]:
+           clearance: float, depth: int, keep: float = 0.0) -> tuple[list[np.ndarray], list[int]]:
     """Split every motion that fails ``checker.motion_valid`` at a re-fitted midpoint, up to ``depth``
-    times; returns the poses and the indices of motions still blocked.
+    times; returns the poses and the indices of motions still blocked. A valid motion that comes closer
+    to an obstacle than ``keep`` [m] (and than its ends) is split the same way where the split lets both
+    halves keep more (:func:`_split_thin`), up to the same depth.
 
     Parameters
     ----------
@@ -750,6 +776,8 @@ def repair(scenario: Scenario, checker: Any, poses: list[np.ndarray], regions_of
         The margin sought [m].
     depth:
         Most splits of one motion.
+    keep:
+        The clearance [m] a valid motion should keep (``mission.clearance``; 0: none).
     """
     out = [poses[0]]
     blocked = []
@@ -758,6 +786,11 @@ def repair(scenario: Scenario, checker: Any, poses: list[np.ndarray], regions_of
         while stack:
             x, y, d = stack.pop()
             if checker.motion_valid(x, y):
+                mid = _split_thin(scenario, checker, x, y, regions_of[k], clearance, keep) if d < depth else None
+                if mid is not None:
+                    stack.append((mid, y, d + 1))
+                    stack.append((x, mid, d + 1))
+                    continue
                 out.append(y)
                 continue
             if d >= depth:
@@ -943,7 +976,7 @@ def _corridor_along(scenario: Scenario, settings: CorridorSettings, checker: Any
         regions_of.append(shaped.regions[kb] if kb is not None else
                           (shaped.regions[idx[id(a)] + 1] if id(a) in idx else None))
     poses, blocked = repair(scenario, checker, poses, regions_of, float(m.clearance) + settings.slack,
-                            settings.max_splits)
+                            settings.max_splits, keep=float(m.clearance))
     path = drop_collinear(np.array(poses))
     narrow = narrow_places(scenario, checker, shaped.fits, float(m.clearance))
     where = [tuple(float(v) for v in poses[k][:2]) for k in blocked]
