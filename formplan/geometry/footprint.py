@@ -409,8 +409,9 @@ class PointChecker(_DiscRobots):
             from ompl_planners.apfrrtstar.planar import PlanarObstacles  # asked by the planner: OMPL is loaded
 
             w = self.world
-            self._planar = PlanarObstacles.from_edges([p[1:] for p in w._s_polys], w._circ, w.bounds, self.radius,
-                                                      self.resolution, w.tolerance)
+            (x0, x1), (y0, y1) = w.bounds
+            self._planar = PlanarObstacles(*w._k_polys[:3], w._k_verts, w._circ, np.array([x0, x1, y0, y1], float),
+                                           float(self.radius), float(self.resolution), float(w.tolerance))
         return self._planar
 
     def clearance_within(self, pose: np.ndarray, cutoff: float) -> tuple[float, np.ndarray | None]:

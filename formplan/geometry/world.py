@@ -291,15 +291,18 @@ class World:
                                   float(p[:, 1].min()), float(p[:, 1].max()),
                                   tuple((float(x), float(y)) for x, y in p), tuple(edges)))
         self._s_circs = [(int(i), float(c[0]), float(c[1]), float(c[2])) for i, c in zip(self._circ_ids, self._circ)]
-        # the same numbers as arrays, for the compiled batch (signed_distance)
+        # the same numbers as arrays, for the compiled kernels (signed_distance here, and APF-RRT*'s loop
+        # through PointChecker.planar_obstacles): boxes, edges, edge counts, vertices
         mmax = max((len(q[6]) for q in self._s_polys), default=1)
         pbox, pedge = np.zeros((len(polys), 4)), np.zeros((len(polys), mmax, 8))
-        pcount = np.zeros(len(polys), np.int64)
-        for k, (_, x0, x1, y0, y1, _, edges) in enumerate(self._s_polys):
+        pcount, pverts = np.zeros(len(polys), np.int64), np.zeros((len(polys), mmax, 2))
+        for k, (_, x0, x1, y0, y1, verts, edges) in enumerate(self._s_polys):
             pbox[k] = x0, x1, y0, y1
             pedge[k, :len(edges)] = edges
             pcount[k] = len(edges)
+            pverts[k, :len(verts)] = verts
         self._k_polys = (pbox, pedge, pcount)
+        self._k_verts = pverts
         self._k_buckets = None   # signed_distance's buckets, built with its first batch
         self._scalar_ok = len(self.obstacles) <= SCALAR_MAX_OBSTACLES
         # slack for rounding: coordinates of the map's size carry errors far below this
