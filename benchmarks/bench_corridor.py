@@ -29,7 +29,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from formplan.planning import plan, smooth_path  # noqa: E402
+from formplan.mission import smooth_path as mission_smooth  # noqa: E402
+from formplan.planning import plan  # noqa: E402
 from formplan.planning.corridor import CentreChecker, CentreCost, centre_map, grid_centre_path, shortcut  # noqa: E402
 from formplan.scenario import load_scenario  # noqa: E402
 
@@ -54,7 +55,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for name in [s for s in args.scenarios.split(",") if s]:
         sc = load_scenario(name)
-        reach = float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1)))
         lb = lower_bound(sc)
         print(f"\n{sc.name}: lower bound of the centre path {lb:.1f} m")
         print(f"{'planner':<11} {'seed':>4} {'ok':>3} {'time s':>7} {'raw m':>7} {'smooth m':>8} {'ratio':>6} "
@@ -66,10 +66,9 @@ def main(argv=None) -> int:
                 res = plan(sc, planner, time_limit=args.time, seed=seed, stop_at_first=True)
                 t = time.perf_counter() - t0
                 sm_len, clr = float("nan"), float("nan")
-                if res.solved:
-                    sm = smooth_path(res.path, sc.checker, reach=reach)
-                    sm_len = sm.length_after if sm.valid else sm.length_before
-                    clr = sm.min_clearance_after if sm.valid else sm.min_clearance_before
+                if res.solved:   # smoothed as `formplan run` smooths (its fallback to the polyline included)
+                    _, info = mission_smooth(sc, res.path)
+                    sm_len, clr = info["length_m"], info["min_clearance_m"]
                 rows.append((res.solved, t, res.length, sm_len, clr))
                 narrow = "; ".join(p.describe(sc.mission.clearance) for p in res.narrow)
                 print(f"{planner:<11} {seed:>4} {'yes' if res.solved else 'no':>3} {t:7.2f} {res.length:7.1f} "
