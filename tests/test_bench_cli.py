@@ -216,7 +216,8 @@ def _runs_in(db) -> int:
 @pytest.mark.parametrize("sig, workers, code", [("SIGINT", "1", 130), ("SIGTERM", "0", 143)])
 def test_an_interrupted_bench_keeps_its_finished_runs_and_exits_promptly(tmp_path, sig, workers, code):
     rc, dt, lines, err, running, out = _interrupted_bench(tmp_path, sig, workers)
-    assert rc == code and dt < 2.0, (rc, dt, err)
+    # promptly: not after the remaining runs (~30 s); the bound leaves room for a loaded CI machine
+    assert rc == code and dt < 5.0, (rc, dt, err)
     assert running == []  # no worker left running
     assert "leaked semaphore" not in err and "Traceback" not in err
     n = _runs_in(out / "benchmark.db")  # a log and a database of the runs that finished

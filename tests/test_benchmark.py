@@ -441,3 +441,23 @@ def test_a_hung_solve_in_this_process_is_interrupted_and_recorded_in_one_line():
         (rec,) = res.records
         assert rec.status == "CRASH" and "hung" in rec.error and "\n" not in rec.error
         assert rec.values["time"] == pytest.approx(1.25 * req.time_limit + 0.5 * req.hang_grace, abs=0.15)
+
+
+def test_a_signal_whose_exception_a_callback_loses_still_ends_the_in_process_campaign():
+    """SIGINT during a solve terminates that solve's condition, and the executor raises it again after the run."""
+    import signal
+
+    from ompl_planners.benchmark.executors import _Signals
+    from ompl_planners.benchmark.run import _running
+
+    ptc = ob.timedPlannerTerminationCondition(100.0)
+    with _Signals() as signals, _running(ptc):
+        assert not ptc()
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass  # a callback that swallows it
+        assert ptc()  # the running solve was told to stop
+        with pytest.raises(KeyboardInterrupt):
+            signals.check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored

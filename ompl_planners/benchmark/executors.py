@@ -15,6 +15,7 @@ import multiprocessing
 import os
 import signal
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -24,7 +25,7 @@ from ompl import util as ou
 from ompl_planners.benchmark.config import BenchmarkError, BenchmarkRequest, PlannerConfig, ProblemFactory, task_seed
 from ompl_planners.benchmark.logformat import RUN_PROPERTIES, STATUS_TYPES, cpu_info, one_line
 from ompl_planners.benchmark.result import BenchmarkResult, PlannerInfo, RunRecord
-from ompl_planners.benchmark.run import RunTask, build_planner, planner_settings, run_task
+from ompl_planners.benchmark.run import RunTask, build_planner, planner_settings, run_task, stop_running_solve
 from ompl_planners.stock import prepare_planner
 
 
@@ -118,9 +119,59 @@ def make_tasks(factory: ProblemFactory, infos: Sequence[PlannerInfo], request: B
             for r in range(request.runs) for i, info in enumerate(infos)]
 
 
+class _Signals:
+    """SIGINT and SIGTERM while runs execute in this process: the running solve is terminated first
+    (:func:`~ompl_planners.benchmark.run.stop_running_solve`), then the handler that was in place runs
+    (Python's raises ``KeyboardInterrupt``; a caller's may raise its own).
+
+    The exception a handler raises surfaces wherever the main thread is, possibly inside a callback
+    whose caller loses it. :meth:`check` after every run raises it again, so a signal always ends the
+    campaign within one (terminated) solve, and the run it cut short is not recorded.
+    """
+
+    NAMES = ("SIGINT", "SIGTERM")
+
+    def __init__(self) -> None:
+        self.caught: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for name in self.NAMES:
+                num = int(getattr(signal, name))
+                self._previous[num] = signal.signal(num, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for num, old in self._previous.items():
+            signal.signal(num, old)
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.caught = signum
+        stop_running_solve()
+        self._forward(signum, frame)
+
+    def _forward(self, signum: int, frame: Any) -> None:
+        old = self._previous.get(signum)
+        if callable(old):
+            old(signum, frame)
+        elif old == signal.SIG_DFL:  # the default action (SIGTERM: end the process)
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    def check(self) -> None:
+        """Raise the caught signal's exception again (when the first one was lost)."""
+        if self.caught is not None:
+            self._forward(self.caught, None)
+
+
 def _inline(tasks: Sequence[RunTask]) -> Iterator[RunRecord]:
-    for t in tasks:
-        yield run_task(t)
+    with _Signals() as signals:
+        for t in tasks:
+            rec = run_task(t)
+            signals.check()
+            yield rec
 
 
 def _worker_init() -> None:

@@ -16,6 +16,7 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -121,6 +122,30 @@ def _best_cost(planner: ob.Planner) -> float | None:
             v = float(fn().value())
             return v if math.isfinite(v) else None
     return None
+
+
+_ACTIVE: list[ob.PlannerTerminationCondition] = []
+
+
+@contextlib.contextmanager
+def _running(ptc: ob.PlannerTerminationCondition) -> Iterator[None]:
+    """Make ``ptc`` the one :func:`stop_running_solve` ends while the block runs."""
+    _ACTIVE.append(ptc)
+    try:
+        yield
+    finally:
+        _ACTIVE.remove(ptc)
+
+
+def stop_running_solve() -> None:
+    """Terminate the termination condition of the solve running in this process, if one runs.
+
+    Safe from a signal handler: ``terminate`` only sets a flag that the planner polls. The
+    in-process executor calls it on SIGINT and SIGTERM so that a solve ends promptly even when the
+    exception the signal raises is lost inside a planner's or a binding's callback.
+    """
+    for ptc in list(_ACTIVE):
+        ptc.terminate()
 
 
 class _HangWatch:
@@ -382,7 +407,7 @@ def solve_once(problem: BenchmarkProblem, config: PlannerConfig, seed: int, requ
         watch = _SolveWatch(ptc, request.memory_limit, planner if progress else None)
         try:
             with _HangWatch(1.25 * request.time_limit, request.hang_grace, end_process, dump, ptc,
-                            interrupt=not isinstance(planner, (og.PRM, og.PRMstar))), watch:
+                            interrupt=not isinstance(planner, (og.PRM, og.PRMstar))), watch, _running(ptc):
                 status = _status_index(planner.solve(ptc))
         except SolveHung as exc:
             error = str(exc)
