@@ -201,6 +201,29 @@ def test_missing_messages_and_bad_settings_are_reported(zhao):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("n", [7, 300])   # dense sums, and sparse ones past 65,536 weights
+def test_loss_free_sweeps_equal_the_message_rounds(zhao, n):
+    """:meth:`FollowerLaw.sweeps` is ``rounds`` broadcasts each followed by :meth:`distributed`."""
+    import sys
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+    from test_stress import random_formation
+
+    f, d = zhao if n == 7 else (random_formation(n, 1), None)
+    law = FollowerLaw.from_design(d or design_stress(f), gain=1.3, relaxation="optimal")
+    assert isinstance(law._w_send, np.ndarray) == (n == 7)
+    rng = np.random.default_rng(4)
+    p, v = f.r + rng.normal(size=f.r.shape), rng.normal(size=(f.n, 2))
+    fol, buf, v_msg = list(f.followers), law.new_buffer(), v.copy()
+    for _ in range(3):
+        buf.broadcast(p, v_msg, 0.0)
+        v_msg[fol] = law.distributed(p, buf, v_msg[fol])
+    v_sw = v.copy()
+    out = law.sweeps(p, v_sw, 3)
+    np.testing.assert_allclose(out, v_msg[fol], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(v_sw[fol], out)
+    np.testing.assert_array_equal(v_sw[list(f.leaders)], v[list(f.leaders)])   # leaders' rows untouched
+
+
 def test_law_is_vectorised_and_sparse_for_a_hundred_robots():
     import sys
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))

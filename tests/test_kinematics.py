@@ -180,3 +180,24 @@ def test_robot_stage_never_exceeds_v_max_while_the_shell_rolls():
     assert top_c > 0.95 * v_max          # the cap trims, it does not stall the robots
     with pytest.raises(FormplanError, match="v_max"):
         SphericalRobots(0.3, 10.0, v_max=0.0)
+
+
+@pytest.mark.parametrize("v_max, rate", [(1.0, 10.0), (np.inf, 10.0), (0.8, 2.5)])
+def test_compiled_step_is_the_numpy_pipeline(v_max, rate):
+    """SphericalRobots.step (one compiled call) against step_numpy over 300 random steps: same poses,
+    velocities, rates and re-anchor count to rounding, through saturation, the speed bound and re-anchoring."""
+    rng = np.random.default_rng(11)
+    fast, ref = SphericalRobots(0.3, rate, v_max=v_max), SphericalRobots(0.3, rate, v_max=v_max)
+    q = fast.initial_pose(rng.uniform(-5, 5, (9, 2)))
+    q[:, 2:] = rng.uniform(-3, 3, (9, 3))
+    qr = q.copy()
+    for _ in range(300):
+        v = rng.normal(scale=0.9, size=(9, 2))
+        q, vel = fast.step(q, v, 0.05)
+        qr, vel_r = ref.step_numpy(qr, v, 0.05)
+        np.testing.assert_allclose(q, qr, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(vel, vel_r, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast._w_prev, ref._w_prev, rtol=0, atol=1e-9)
+    assert fast.reanchors == ref.reanchors > 0
+    if np.isfinite(v_max):
+        assert np.linalg.norm(vel, axis=1).max() <= v_max * (1 + 1e-12)

@@ -260,6 +260,12 @@ class FollowerLaw:
         w_link = -np.asarray(om[links.receiver, links.sender]).ravel()
         self._s = sp.csr_array((w_link[into], (fpos[links.receiver[into]], np.flatnonzero(into))),
                                shape=(len(f), links.n_links))
+        # The same sums over the senders directly, for a loss-free exchange (every link carries its
+        # sender's current state): eq. (5)'s neighbour sums are W @ p. Dense for the team sizes a
+        # step sees (a scipy.sparse product costs ~30 us of overhead a call; seven robots' dense one
+        # ~1 us), sparse beyond.
+        w_send = sp.csr_array((w_link[into], (fpos[links.receiver[into]], links.sender[into])), shape=(len(f), n))
+        self._w_send = w_send.toarray() if len(f) * n <= 1 << 16 else w_send
         # Relaxation from the spectrum of D^{-1/2} Omega_ff D^{-1/2}.
         if len(f):
             dh = 1.0 / np.sqrt(self.gamma)
@@ -371,6 +377,43 @@ class FollowerLaw:
         rhs = -self.gain * (self.omega_ff @ p[self.followers] + self.omega_fl @ p[self.leaders]) \
             - self.omega_fl @ np.asarray(v_leaders, dtype=float)
         return self._lu.solve(rhs)
+
+    def sweeps(self, p: np.ndarray, v: np.ndarray, rounds: int) -> np.ndarray:
+        """``rounds`` loss-free exchanges of eq. (5) with the positions frozen (what :meth:`distributed`
+        computes from a freshly broadcast buffer, round after round), without the buffer.
+
+        Parameters
+        ----------
+        p:
+            ``(n, 2)`` positions [m].
+        v:
+            ``(n, 2)`` velocities [m/s]: the leaders' commands and the followers' previous velocities;
+            the followers' rows are overwritten with each round's result.
+        rounds:
+            Number of exchanges (>= 1).
+
+        Returns
+        -------
+        ``(n_f, 2)`` followers' velocities [m/s] after the last round.
+        """
+        f, w, k, om = self.followers, self._w_send, self.gain, self.relaxation
+        g = self.gamma[:, None]
+        if isinstance(w, np.ndarray):
+            # einsum's own loops, not BLAS: BLAS's kernels order the sum by the operands' memory
+            # alignment (measured: last-bit differences between two identical runs), and a run must
+            # be reproducible bit for bit (faults off vs fault hooks idle)
+            def nsum(x):
+                return np.einsum("ij,jk->ik", w, x)
+        else:
+            def nsum(x):
+                return w @ x
+        p_term = k * (nsum(p) - g * p[f])         # -k (gamma p_i - sum_j w_ij p_j), fixed over the rounds
+        vf = v[f]
+        for _ in range(rounds):
+            new = (p_term + nsum(v)) / g
+            vf = new if om == 1.0 else (1.0 - om) * vf + om * new
+            v[f] = vf
+        return vf
 
     def distributed(self, p: np.ndarray, messages: MessageBuffer,
                     v_prev: np.ndarray | None = None) -> np.ndarray:

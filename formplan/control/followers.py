@@ -150,8 +150,12 @@ class ReferencePrediction(NoPrediction):
     def warm_start(self, t: float, v: np.ndarray, rows: np.ndarray) -> None:
         """Add each follower's reference velocity change over the last step to its row of ``v``."""
         k = int(round(t / self._dt))
-        then, now = self.at(np.array([k - 1, k]) * self._dt)
-        v[rows] += now[rows, 2:] - then[rows, 2:]
+        blk = self._block
+        if blk is None or not blk[0] <= k - 1 < k < blk[0] + len(blk[1]):
+            self.at(np.array([k - 1, k]) * self._dt)   # (re)fills the block
+            blk = self._block
+        i = k - blk[0]   # step times are block rows exactly: what at() returns, without its bookkeeping
+        v[rows] += blk[1][i, rows, 2:] - blk[1][i - 1, rows, 2:]
 
     def align(self, t: float, messages: MessageBuffer, index: np.ndarray, p_team: np.ndarray) -> MessageBuffer:
         """Stale messages brought up to ``t`` with the sender's reference change; fresh ones as delivered."""
@@ -316,6 +320,14 @@ class NeighbourFollowers:
         self.predictor.warm_start(t, v, rows)
         self.transport.begin_step(self.messages.n_links)
         self.predictor.observe(t, p)
+        if type(self.transport) is PerfectLink:
+            # every message arrives fresh, so no predictor changes it: the sweeps need no buffer
+            self.transport.sent += self.rounds * self.messages.n_links
+            self.transport.delivered += self.rounds * self.messages.n_links
+            v_team = v[idx]
+            law.sweeps(p_team, v_team, self.rounds)
+            v[idx] = v_team
+            return v[rows]
         for _ in range(self.rounds):
             self.transport.exchange(self.messages, idx, p, v, t, self.alive)
             v[rows] = law.distributed(p_team, self.predictor.align(t, self.messages, idx, p_team), v[rows])

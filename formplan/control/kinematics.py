@@ -340,6 +340,25 @@ class SphericalRobots:
         scaling shrinks the swept ``beta`` interval too, so the bound holds at every instant, and the
         realised mean velocity of the step is within ``v_max`` as well.
         """
+        from formplan.control._kinematics import robots_step
+
+        q = _pose(q)
+        v_cmd = np.asarray(v_cmd, dtype=float)
+        if v_cmd.shape != (len(q), 2):
+            raise ValueError(f"v_cmd: expected ({len(q)}, 2) velocities, got shape {v_cmd.shape}")
+        m = self.model
+        fresh = self._w_prev is None or len(self._w_prev) != len(q)
+        w_prev = np.zeros((len(q), 2)) if fresh else self._w_prev
+        # the numpy functions above, per robot in one compiled call (see formplan.control._kinematics)
+        q_new, v_mean, self._w_prev, reanchored = robots_step(
+            np.ascontiguousarray(q), np.ascontiguousarray(v_cmd), w_prev, fresh, float(dt), m.radius,
+            m.max_beta_rate, m.cos_beta_min, self.v_max, self.reanchor_cos, _GL_X, _GL_W)
+        self.reanchors += int(reanchored)
+        return q_new, v_mean
+
+    def step_numpy(self, q: np.ndarray, v_cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` written with this module's numpy functions (the reference the compiled step is
+        tested against; same state and result)."""
         near = np.abs(np.cos(q[:, 3])) < self.reanchor_cos
         if near.any():
             q = q.copy()
