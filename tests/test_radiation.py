@@ -126,6 +126,28 @@ def test_gradient_of_negative_log_likelihood():
     np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-3)
 
 
+def test_compiled_refinement_is_the_numpy_iteration():
+    """The compiled Fisher scoring (likelihood, gradient, information, the iteration) against numpy's."""
+    from formplan.sensing import _likelihood as lk
+
+    f = field(S=5e7, eta=1e-4, B=0.5, at=(1.5, -2.0))
+    est, _ = _survey(f, steps=300)
+    p, c, t = est.data()
+    args = (f.detector_radius, f.efficiency, f.attenuation, f.background)
+    for th in ([0.7, -1.1, math.log(3e7)], [1.5, -2.0, math.log(5e7)], [p[0, 0], p[0, 1], math.log(1e6)]):
+        th = np.array(th)
+        nll, g = est._nll(th, p, c, t)
+        nll_c, g_c = lk.nll_and_gradient(th, p, c, t, *args)
+        assert nll_c == pytest.approx(nll, rel=1e-12)
+        np.testing.assert_allclose(g_c, g, rtol=1e-9, atol=1e-9 * np.abs(g).max())
+        np.testing.assert_allclose(lk.fisher(th[0], th[1], math.exp(th[2]), p, t, *args),
+                                   est.fisher(th[:2], math.exp(th[2]), p, t), rtol=1e-10)
+        ref, ref_f = est._refine_numpy(th, p, c, t)
+        got, got_f = est._refine(th, p, c, t)
+        np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-7)
+        assert got_f == pytest.approx(ref_f, rel=1e-10)
+
+
 def test_grid_binning_conserves_counts_and_exposure():
     f = RadiationField((PointSource((0, 0), 1e6),))
     est = SourceEstimator(f, EstimatorSettings([[-5, 5], [-5, 5]]), 3)

@@ -139,3 +139,17 @@ def test_closed_loop_top_speed_stays_within_v_max():
     assert speed.max() <= r.settings.v_max + 1e-9
     assert r.metrics.max_robot_speed_mps <= r.settings.v_max + 1e-9
     assert speed.max() > 0.9 * r.settings.v_max          # the robots do reach the cap
+
+
+def test_closest_pairs_is_the_smallest_pdist_of_each_step():
+    from scipy.spatial.distance import pdist
+
+    from formplan.sim.record import closest_pairs
+
+    rng = np.random.default_rng(3)
+    for n in (2, 7, 31):
+        pos = rng.normal(size=(57, n, 2))
+        expect = np.array([pdist(p).min() for p in pos])
+        np.testing.assert_array_equal(closest_pairs(pos), expect)
+        np.testing.assert_array_equal(closest_pairs(pos, chunk_values=50), expect)   # blocks of steps
+    assert np.isinf(closest_pairs(rng.normal(size=(4, 1, 2)))).all()

@@ -44,14 +44,36 @@ class MPCLeaders:
                                 MPCSettings(horizon=settings.horizon, dt=settings.control_dt, v_max=settings.v_max,
                                             a_max=settings.a_max * w.accel_factor, q_track=w.q_track,
                                             r_rate=w.r_rate, terminal_weight=w.terminal_weight))
-        self._offsets = self.dt * np.arange(1, self.horizon + 1)
+        self._block: tuple[float, np.ndarray, np.ndarray] | None = None   # (t0, targets, speed limits)
+
+    #: Control steps whose reference windows one evaluation of the timed reference covers.
+    BLOCK = 64
 
     def __call__(self, t: float, p_leaders: np.ndarray) -> tuple[np.ndarray, bool]:
         """``(n_l, 2)`` velocity command [m/s] and whether the MPC fell back."""
-        times = t + self._offsets
-        ref = self.reference.targets(times, self.leaders)
-        res = self.mpc.step(p_leaders, ref, self.reference.speed_limit(times))
+        ref, limit = self.window(t)
+        res = self.mpc.step(p_leaders, ref, limit)
         return res.u, bool(res.fallback)
+
+    def window(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The leaders' reference ``(N, n_l, 2)`` [m] and speed limits [m/s] at ``t + dt_c, ..., t + N dt_c``.
+
+        Consecutive control steps' windows overlap in all but one step: the reference is evaluated
+        once for :attr:`BLOCK` steps ahead (times ``t0 + j dt_c``) and each window is a slice of that
+        block while ``t`` stays on its grid (to 1e-9 s); elsewhere (a re-plan after a robot loss) the
+        block restarts at ``t``.
+        """
+        blk, N = self._block, self.horizon
+        c = -1
+        if blk is not None:
+            c = int(round((t - blk[0]) / self.dt))
+            if not (0 <= c < self.BLOCK and abs(blk[0] + c * self.dt - t) <= 1e-9):
+                c = -1
+        if c < 0:
+            times = t + self.dt * np.arange(1, self.BLOCK + N)
+            blk = self._block = (t, self.reference.targets(times, self.leaders), self.reference.speed_limit(times))
+            c = 0
+        return blk[1][c:c + N], blk[2][c:c + N]
 
     def regroup(self, leaders: np.ndarray, v: np.ndarray) -> MPCLeaders:
         """The stage for a new leader set (original indices), its MPC started from their commands.

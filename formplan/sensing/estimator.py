@@ -342,11 +342,30 @@ class SourceEstimator:
         jac = np.column_stack([-(strength * dg_dd / d)[:, None] * diff, g])     # d lambda / d(x, y, S)
         return (jac * (t / lam)[:, None]).T @ jac
 
-    def _refine(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
-        """Fisher scoring on ``theta = (x, y, log S)`` from ``x0`` with step halving; returns (theta, nll)."""
+    def _theta_box(self) -> tuple[np.ndarray, np.ndarray]:
         b = self.settings.bounds
         lo = np.array([b[0, 0], b[1, 0], math.log(self.settings.min_strength)])
         hi = np.array([b[0, 1], b[1, 1], math.log(1e20)])
+        return lo, hi
+
+    def _refine(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
+        """Fisher scoring on ``theta = (x, y, log S)`` from ``x0`` with step halving; returns (theta, nll).
+
+        One compiled call (:func:`formplan.sensing._likelihood.refine`); :meth:`_refine_numpy` is the
+        same iteration in numpy.
+        """
+        from formplan.sensing._likelihood import refine
+
+        f = self.field
+        lo, hi = self._theta_box()
+        th, nll = refine(np.asarray(x0, float), lo, hi, int(iters), np.ascontiguousarray(p, dtype=float),
+                         np.ascontiguousarray(c, dtype=float), np.ascontiguousarray(t, dtype=float),
+                         float(f.detector_radius), float(f.efficiency), float(f.attenuation), float(f.background))
+        return th, float(nll)
+
+    def _refine_numpy(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
+        """:meth:`_refine` with this class's numpy likelihood and information (the tested reference)."""
+        lo, hi = self._theta_box()
         th = np.clip(np.asarray(x0, float), lo, hi)
         f, g = self._nll(th, p, c, t)
         for _ in range(iters):

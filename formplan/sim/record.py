@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
 from formplan.faults import Reconfiguration
 from formplan.formation.formation import Formation
@@ -126,6 +125,23 @@ class SimulationResult:
                 "std_m": float(self.estimate_std[e]) if math.isfinite(self.estimate_std[e]) else None}
 
 
+def closest_pairs(pos: np.ndarray, chunk_values: int = 1 << 21) -> np.ndarray:
+    """``(T,)`` the smallest distance between two robots at each step of ``(T, n, 2)`` positions [m].
+
+    All pairs of a block of steps at once (blocks of at most ``chunk_values`` pair distances), not one
+    ``pdist`` call per step (its per-call cost was 0.1 ms, 0.5 s for a 200 s mission)."""
+    T, n = pos.shape[:2]
+    if n < 2:
+        return np.full(T, np.inf)
+    i, j = np.triu_indices(n, 1)
+    out = np.empty(T)
+    step = max(1, chunk_values // len(i))
+    for a in range(0, T, step):
+        d = pos[a:a + step, i] - pos[a:a + step, j]                                  # (steps, pairs, 2)
+        out[a:a + step] = np.sqrt(np.einsum("tpk,tpk->tp", d, d).min(axis=1))
+    return out
+
+
 class _Recorder:
     """Preallocated arrays the loop writes one row of per step (and the fault stages' state, under faults)."""
 
@@ -203,7 +219,7 @@ class _Recorder:
             positions, goal = self.pos[:, last], final_targets.mean(axis=0)
         else:
             clearance = np.minimum(sd, wall_d).min(axis=1) - sim.radius
-            rr = np.array([pdist(p).min() for p in self.pos])                      # O(n^2) per step, in C
+            rr = closest_pairs(self.pos)
         speed_limit = sim.reference.speed_limit(self.t)
         truth = sim.field.positions
         if self.est:
