@@ -222,6 +222,8 @@ def test_loss_free_sweeps_equal_the_message_rounds(zhao, n):
     np.testing.assert_allclose(out, v_msg[fol], rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(v_sw[fol], out)
     np.testing.assert_array_equal(v_sw[list(f.leaders)], v[list(f.leaders)])   # leaders' rows untouched
+    v_np = v.copy()
+    np.testing.assert_allclose(law._sweeps_numpy(p, v_np, 3), out, rtol=1e-13, atol=1e-13)  # compiled vs numpy
 
 
 def test_law_is_vectorised_and_sparse_for_a_hundred_robots():

@@ -397,6 +397,16 @@ class FollowerLaw:
         ``(n_f, 2)`` followers' velocities [m/s] after the last round.
         """
         f, w, k, om = self.followers, self._w_send, self.gain, self.relaxation
+        if isinstance(w, np.ndarray) and v.flags.c_contiguous and p.flags.c_contiguous:
+            from formplan.control._sweeps import sweeps
+
+            sweeps(w, self.gamma, f, k, om, np.asarray(p, float), v, int(rounds))
+            return v[f]
+        return self._sweeps_numpy(p, v, rounds)
+
+    def _sweeps_numpy(self, p: np.ndarray, v: np.ndarray, rounds: int) -> np.ndarray:
+        """:meth:`sweeps` in numpy (sparse weights, and the tested reference of the compiled rounds)."""
+        f, w, k, om = self.followers, self._w_send, self.gain, self.relaxation
         g = self.gamma[:, None]
         if isinstance(w, np.ndarray):
             # einsum's own loops, not BLAS: BLAS's kernels order the sum by the operands' memory
