@@ -590,8 +590,8 @@ def test_interrupted_report_keeps_earlier_run(tmp_path, monkeypatch):
     """Ctrl-C while ``run`` writes its figures (after planning and simulating): the earlier results stay."""
     real = formplan.report.write_figures
 
-    def figures_then_interrupt(mission, out_dir):
-        real(mission, out_dir)
+    def figures_then_interrupt(mission, out_dir, **kw):
+        real(mission, out_dir, **kw)
         raise KeyboardInterrupt
 
     # the module, not the function formplan.report re-exports under the same name

@@ -146,6 +146,11 @@ def test_compiled_refinement_is_the_numpy_iteration():
         got, got_f = est._refine(th, p, c, t)
         np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-7)
         assert got_f == pytest.approx(ref_f, rel=1e-10)
+    for factor in (1, 4):   # the grid search, on the data and on merged bins
+        bp, bc, bt = est._binned(factor)
+        (pos, s), (pos_ref, s_ref) = est._grid_search(bp, bc, bt), est._grid_search_numpy(bp, bc, bt)
+        np.testing.assert_array_equal(pos, pos_ref)
+        assert s == pytest.approx(s_ref, rel=1e-9)
 
 
 def test_grid_binning_conserves_counts_and_exposure():

@@ -158,3 +158,28 @@ def test_paper_plant_speed_limits_against_the_paper_baseline():
     assert limited["tracking_error_max_in_motion_m"] <= 0.3
     assert base["tracking_error_max_in_motion_m"] >= 3 * limited["tracking_error_max_in_motion_m"]
     assert m.simulation.final_estimate["error_m"] < 1.0
+
+
+def test_figures_drawn_in_forked_processes_are_all_there_and_failures_redrawn(tmp_path: Path):
+    """``write_figures(workers=2)``'s share-out: every file written once, in order, half of them by the
+    child; when the child fails, its whole share is drawn by the parent afterwards."""
+    import os
+
+    from formplan.report.figures import _draw
+
+    parent = os.getpid()
+
+    def writer(text, fail_in_child=False):
+        def draw(path):
+            if fail_in_child and os.getpid() != parent:
+                raise RuntimeError("child fails")
+            path.write_text(f"{text} by {'parent' if os.getpid() == parent else 'child'}")
+            return path
+        return draw
+
+    for fail, drawn_by_child in ((False, "child"), (True, "parent")):
+        jobs = [(tmp_path / f"f{i}.txt", writer(i, fail_in_child=fail and i == 3)) for i in range(5)]
+        assert _draw(jobs, 2) == [p for p, _ in jobs]
+        who = [p.read_text().split(" by ")[1] for p, _ in jobs]
+        assert who == ["parent", drawn_by_child, "parent", drawn_by_child, "parent"]   # 1, 3: the child's share
+        assert [p.read_text().split(" by ")[0] for p, _ in jobs] == [str(i) for i in range(5)]

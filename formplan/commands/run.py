@@ -12,6 +12,7 @@ leaves nothing (or, with ``--force``, the earlier results untouched).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from datetime import datetime, timezone
@@ -115,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
                                   plan_kwargs=plan_kwargs)
         finally:
             bar.close()
-        write_report(mission, stage, animation=not args.no_animation, t_start=t_start)
+        write_report(mission, stage, animation=not args.no_animation, t_start=t_start,
+                     workers=2 if (os.cpu_count() or 1) >= 2 else 1)   # the figures on two cores
     sim = mission.simulation
     if sim is not None:
         m = sim.metrics

@@ -325,7 +325,7 @@ def plot_faults(sim, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_figures(mission, out_dir: Path) -> list[Path]:
+def write_figures(mission, out_dir: Path, workers: int = 1) -> list[Path]:
     """Every PNG of the run directory that the mission's stages reached.
 
     Parameters
@@ -334,31 +334,84 @@ def write_figures(mission, out_dir: Path) -> list[Path]:
         A :class:`~formplan.mission.MissionResult`.
     out_dir:
         An existing directory.
+    workers:
+        Draw the figures in this many processes (``formplan run`` uses 2 on a machine with 2 cores or
+        more): the others are forked from this one (no pickling, no re-import) and draw their share
+        while this process draws its own. A figure a child did not write (it failed, or was killed
+        after :data:`CHILD_TIMEOUT` s) is drawn here afterwards; without ``os.fork`` all are drawn here.
 
     Returns
     -------
     list of Path
-        The files written.
+        The files written, in the same order whatever ``workers``.
     """
     out_dir = Path(out_dir)
-    files = []
+    jobs: list[tuple[Path, Any]] = []
     if mission.plan is not None or mission.smoothed is not None:
-        files.append(plot_path(mission, out_dir / "path.png"))
+        jobs.append((out_dir / "path.png", lambda f: plot_path(mission, f)))
     sim = mission.simulation
-    if sim is None:
-        return files
-    files.append(plot_trajectory(sim, out_dir / "trajectory.png"))
-    files.append(plot_tracking_error(sim, out_dir / "tracking_error.png"))
-    files.append(plot_velocity(sim, 0, out_dir / "velocity_x.png"))
-    files.append(plot_velocity(sim, 1, out_dir / "velocity_y.png"))
-    files.append(plot_dose(sim, out_dir / "dose.png"))
-    files.append(plot_source_estimate(sim, out_dir / "source_estimate.png"))
-    if getattr(sim, "faults", None) is not None:
-        files.append(plot_faults(sim, out_dir / "faults.png"))
-    if mission.baseline is not None:
-        a, b = (sim, mission.baseline) if sim.settings.speed_limits else (mission.baseline, sim)
-        files.append(plot_comparison(a, b, out_dir / "speed_limit_comparison.png"))
-    return files
+    if sim is not None:
+        jobs += [(out_dir / "trajectory.png", lambda f: plot_trajectory(sim, f)),
+                 (out_dir / "tracking_error.png", lambda f: plot_tracking_error(sim, f)),
+                 (out_dir / "velocity_x.png", lambda f: plot_velocity(sim, 0, f)),
+                 (out_dir / "velocity_y.png", lambda f: plot_velocity(sim, 1, f)),
+                 (out_dir / "dose.png", lambda f: plot_dose(sim, f)),
+                 (out_dir / "source_estimate.png", lambda f: plot_source_estimate(sim, f))]
+        if getattr(sim, "faults", None) is not None:
+            jobs.append((out_dir / "faults.png", lambda f: plot_faults(sim, f)))
+        if mission.baseline is not None:
+            a, b = (sim, mission.baseline) if sim.settings.speed_limits else (mission.baseline, sim)
+            jobs.append((out_dir / "speed_limit_comparison.png", lambda f: plot_comparison(a, b, f)))
+    return _draw(jobs, workers)
+
+
+#: Seconds a forked figure process may take before it is killed and its figures drawn in the parent.
+CHILD_TIMEOUT = 120.0
+
+
+def _draw(jobs: list[tuple[Path, Any]], workers: int) -> list[Path]:
+    """Run ``jobs`` (``(file, draw(file))``), shared round-robin over ``workers`` processes."""
+    import os
+    import signal
+    import time
+
+    workers = max(1, min(int(workers), len(jobs)))
+    if workers == 1 or not hasattr(os, "fork"):
+        return [Path(draw(path)) for path, draw in jobs]
+    shares = [jobs[i::workers] for i in range(workers)]
+    children: dict[int, list[tuple[Path, Any]]] = {}
+    redraw: list[tuple[Path, Any]] = []
+    try:
+        for share in shares[1:]:
+            pid = os.fork()
+            if pid == 0:  # the child: draw, then leave without running the parent's cleanup
+                code = 1
+                try:
+                    for path, draw in share:
+                        draw(path)
+                    code = 0
+                finally:
+                    os._exit(code)
+            children[pid] = share
+        for path, draw in shares[0]:
+            draw(path)
+        deadline = time.monotonic() + CHILD_TIMEOUT
+        while children and time.monotonic() < deadline:
+            for pid in list(children):
+                done, status = os.waitpid(pid, os.WNOHANG)
+                if done:
+                    share = children.pop(pid)
+                    if os.waitstatus_to_exitcode(status) != 0:
+                        redraw += share                # the child failed: its figures are drawn here
+            time.sleep(0.01)
+    finally:
+        for pid, share in children.items():            # still running (timeout, an interrupt): end it
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            redraw += share
+    for path, draw in redraw:
+        draw(path)
+    return [path for path, _ in jobs]
 
 
 def draw_footprints(ax: Any, checker: Any, poses: np.ndarray, every: int, color: str = "tab:blue") -> None:

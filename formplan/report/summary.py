@@ -174,7 +174,7 @@ def write_summary(mission, out_dir: Path) -> Path:
 
 
 def write_report(mission, out_dir: Path, animation: bool = True, t_start: float | None = None,
-                 frames: int = 100) -> list[Path]:
+                 frames: int = 100, workers: int = 1) -> list[Path]:
     """Write every figure, the animation (unless disabled) and ``summary.json`` into ``out_dir``.
 
     ``timings_s.report`` covers the figures and animation; ``total`` is updated to include it.
@@ -192,11 +192,13 @@ def write_report(mission, out_dir: Path, animation: bool = True, t_start: float 
         (default: ``total`` plus the report's time).
     frames:
         Frames of the animation.
+    workers:
+        Processes that draw the figures (see :func:`~formplan.report.write_figures`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    written = write_figures(mission, out_dir)
+    written = write_figures(mission, out_dir, workers=workers)
     if animation and mission.simulation is not None:
         written += write_animation(mission.simulation, out_dir, frames=frames)
     mission.timings["report"] = time.perf_counter() - t0

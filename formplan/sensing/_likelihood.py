@@ -133,3 +133,54 @@ def refine(th0, lo, hi, iters, p, c, t, r_d, eff, mu, bg):
         if done:
             break
     return th, f
+
+
+@njit(cache=True, nogil=True)
+def grid_search(grid, p, c, t, r_d, eff, mu, bg, min_strength):
+    """Profile likelihood over ``grid`` ``(G, 2)``: ``(best cell, its strength)``
+    (SourceEstimator._grid_search_numpy: the same damped Newton steps in ``S``, all cells stepping
+    until every one has converged, then the largest log-likelihood)."""
+    G, m = grid.shape[0], c.shape[0]
+    a = np.empty((G, m))
+    sa = np.zeros(G)
+    csum = 0.0
+    btsum = 0.0
+    for j in range(m):
+        csum += c[j]
+        btsum += t[j] * bg
+    for k in range(G):
+        for j in range(m):
+            dx, dy = grid[k, 0] - p[j, 0], grid[k, 1] - p[j, 1]
+            d = max(math.sqrt(dx * dx + dy * dy), r_d)
+            a[k, j] = t[j] * (eff * math.exp(-mu * d) / (_FOUR_PI * d * d))
+            sa[k] += a[k, j]
+    s = np.empty(G)
+    for k in range(G):
+        s[k] = max((csum - btsum) / max(sa[k], 1e-300), min_strength)
+    s_new = np.empty(G)
+    for _ in range(5):
+        converged = True
+        for k in range(G):
+            g1 = 0.0
+            g2 = 0.0
+            for j in range(m):
+                lam = s[k] * a[k, j] + t[j] * bg
+                g1 += c[j] * a[k, j] / lam
+                g2 -= c[j] * a[k, j] * a[k, j] / (lam * lam)
+            g1 -= sa[k]
+            step = g1 / min(g2, -1e-300)
+            s_new[k] = max(max(s[k] - step, 0.5 * s[k]), min_strength)
+            if not abs(s_new[k] - s[k]) <= 1e-6 * s[k]:
+                converged = False
+        s[:] = s_new
+        if converged:
+            break
+    best, best_ll = 0, -math.inf
+    for k in range(G):
+        ll = 0.0
+        for j in range(m):
+            lam = s[k] * a[k, j] + t[j] * bg
+            ll += c[j] * math.log(lam) - lam
+        if ll > best_ll:
+            best, best_ll = k, ll
+    return best, s[best]

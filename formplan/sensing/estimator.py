@@ -277,7 +277,21 @@ class SourceEstimator:
         return -float(ll), -np.array([grad_xy[0], grad_xy[1], grad_logs])
 
     def _grid_search(self, p, c, t) -> tuple[np.ndarray, float]:
-        """Profile likelihood over the grid: best cell and its strength (vectorised Newton in S)."""
+        """Profile likelihood over the grid: best cell and its strength (Newton in S per cell).
+
+        One compiled call (:func:`formplan.sensing._likelihood.grid_search`); :meth:`_grid_search_numpy`
+        is the same search in numpy.
+        """
+        from formplan.sensing._likelihood import grid_search
+
+        f = self.field
+        k, s = grid_search(self.grid, np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(c, dtype=float),
+                           np.ascontiguousarray(t, dtype=float), float(f.detector_radius), float(f.efficiency),
+                           float(f.attenuation), float(f.background), float(self.settings.min_strength))
+        return self.grid[k].copy(), float(s)
+
+    def _grid_search_numpy(self, p, c, t) -> tuple[np.ndarray, float]:
+        """:meth:`_grid_search` vectorised in numpy (the tested reference)."""
         f = self.field
         d = np.sqrt(((self.grid[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1))  # (G, m)
         a = t * f.geometry(d)                                                   # expected counts per Bq
