@@ -9,7 +9,9 @@ from pathlib import Path
 import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+from PIL import Image
+from matplotlib.animation import FFMpegWriter, FuncAnimation
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.colors import LogNorm
 
@@ -34,6 +36,13 @@ def animation(sim, frames: int = 100, fps: int = 12, figsize: tuple[float, float
     figsize:
         Figure size [inch].
     """
+    fig, idx, draw, _ = _scene(sim, frames, figsize)
+    anim = FuncAnimation(fig, draw, frames=idx, blit=False, interval=1000.0 / fps)
+    return fig, anim
+
+
+def _scene(sim, frames: int, figsize: tuple[float, float]):
+    """The animation's figure: ``(fig, frame indices, draw(k), the artists draw(k) changes)``."""
     idx = np.unique(np.linspace(0, len(sim.t) - 1, max(2, frames)).astype(int))
     fig, ax = plt.subplots(figsize=figsize)
     xs, ys, dose = sim.dose_map
@@ -89,8 +98,24 @@ def animation(sim, frames: int = 100, fps: int = 12, figsize: tuple[float, float
         txt.set_text(line)
         return edges, tgt, bots, est, txt, lost_mark
 
-    anim = FuncAnimation(fig, draw, frames=idx, blit=False, interval=1000.0 / fps)
-    return fig, anim
+    return fig, idx, draw, (edges, tgt, bots, est, txt, lost_mark)
+
+
+def _frames(fig, idx, draw, dynamic, dpi: float):
+    """Each frame's RGB pixels ``(h, w, 3)``: the static scene (map, dose heat map, obstacles, path)
+    drawn once, then per frame only the artists that move, over a copy of it (Agg blitting)."""
+    canvas = FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    for a in dynamic:
+        a.set_animated(True)     # left out of the full draw: the background holds the static scene only
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    for k in idx:
+        canvas.restore_region(background)
+        draw(k)
+        for a in dynamic:
+            fig.draw_artist(a)
+        yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> list[Path]:
@@ -111,10 +136,15 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
         The files written.
     """
     out_dir = Path(out_dir)
-    fig, anim = animation(sim, frames, fps)
+    fig, idx, draw, dynamic = _scene(sim, frames, (6, 6))
     files = [out_dir / "animation.gif"]
-    anim.save(files[0], writer=PillowWriter(fps=fps), dpi=70)
+    # one palette per frame by fast octree quantisation (Pillow's adaptive default took ~50 ms a frame)
+    images = [Image.fromarray(rgb).quantize(colors=255, method=Image.Quantize.FASTOCTREE)
+              for rgb in _frames(fig, idx, draw, dynamic, dpi=70)]
+    images[0].save(files[0], save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    plt.close(fig)
     if importlib.util.find_spec("imageio_ffmpeg") is not None:
+        fig, anim = animation(sim, frames, fps)
         try:
             import imageio_ffmpeg  # here: an optional dependency (the 'video' extra), checked just above
 
@@ -123,5 +153,5 @@ def write_animation(sim, out_dir: Path, frames: int = 100, fps: int = 12) -> lis
             files.append(out_dir / "animation.mp4")
         except Exception:  # noqa: BLE001 -- MP4 is optional
             pass
-    plt.close(fig)
+        plt.close(fig)
     return files
