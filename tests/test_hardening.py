@@ -40,7 +40,7 @@ from formplan.scenario.spec import MAX_GRID_CELLS, MAX_LENGTH, MAX_OBSTACLES
 
 import formplan.mission  # noqa: F401  (imported once here, so every forked command inherits it)
 import formplan.planning  # noqa: F401
-import formplan.report
+import formplan.report  # noqa: F401
 import ompl_planners.benchmark  # noqa: F401
 
 DATA = Path(__file__).parent / "data"
@@ -588,14 +588,14 @@ def test_interrupted_table1_keeps_earlier_work(tmp_path, monkeypatch, signal_nam
 @pytest.mark.slow
 def test_interrupted_report_keeps_earlier_run(tmp_path, monkeypatch):
     """Ctrl-C while ``run`` writes its figures (after planning and simulating): the earlier results stay."""
-    real = formplan.report.write_figures
+    summary = sys.modules["formplan.report.summary"]
+    real = summary.draw_jobs
 
-    def figures_then_interrupt(mission, out_dir, **kw):
-        real(mission, out_dir, **kw)
+    def figures_then_interrupt(jobs, workers=1):
+        real(jobs, workers)
         raise KeyboardInterrupt
 
-    # the module, not the function formplan.report re-exports under the same name
-    monkeypatch.setattr(sys.modules["formplan.report.summary"], "write_figures", figures_then_interrupt)
+    monkeypatch.setattr(summary, "draw_jobs", figures_then_interrupt)
     out = tmp_path / "o"
     _old(out)
     path = scenario(tmp_path, **{"control.duration_max": 20.0, "mission.goal.position": [12, 6],

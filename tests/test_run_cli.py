@@ -161,25 +161,26 @@ def test_paper_plant_speed_limits_against_the_paper_baseline():
 
 
 def test_figures_drawn_in_forked_processes_are_all_there_and_failures_redrawn(tmp_path: Path):
-    """``write_figures(workers=2)``'s share-out: every file written once, in order, half of them by the
-    child; when the child fails, its whole share is drawn by the parent afterwards."""
+    """``draw_jobs(workers=2)``: every file written once and returned in the jobs' order, the shares
+    balanced by cost; when the child fails, its whole share is drawn by the parent afterwards."""
     import os
 
-    from formplan.report.figures import _draw
+    from formplan.report.figures import DrawJob, draw_jobs
 
     parent = os.getpid()
 
-    def writer(text, fail_in_child=False):
-        def draw(path):
+    def job(i, cost, fail_in_child=False):
+        path = tmp_path / f"f{i}.txt"
+
+        def draw():
             if fail_in_child and os.getpid() != parent:
                 raise RuntimeError("child fails")
-            path.write_text(f"{text} by {'parent' if os.getpid() == parent else 'child'}")
-            return path
-        return draw
+            path.write_text(f"{i} by {'parent' if os.getpid() == parent else 'child'}")
+        return DrawJob((path, tmp_path / f"never{i}.txt"), draw, cost)
 
     for fail, drawn_by_child in ((False, "child"), (True, "parent")):
-        jobs = [(tmp_path / f"f{i}.txt", writer(i, fail_in_child=fail and i == 3)) for i in range(5)]
-        assert _draw(jobs, 2) == [p for p, _ in jobs]
-        who = [p.read_text().split(" by ")[1] for p, _ in jobs]
-        assert who == ["parent", drawn_by_child, "parent", drawn_by_child, "parent"]   # 1, 3: the child's share
-        assert [p.read_text().split(" by ")[0] for p, _ in jobs] == [str(i) for i in range(5)]
+        jobs = [job(0, 5.0), job(1, 1.0), job(2, 3.0, fail_in_child=fail), job(3, 1.0)]
+        assert draw_jobs(jobs, 2) == [tmp_path / f"f{i}.txt" for i in range(4)]   # the files that exist
+        who = [(tmp_path / f"f{i}.txt").read_text().split(" by ")[1] for i in range(4)]
+        # largest first to the least loaded: 0 (5) -> parent, 2 (3) -> child, 1 (1) -> child, 3 (1) -> child
+        assert who == ["parent", drawn_by_child, drawn_by_child, drawn_by_child]

@@ -8,7 +8,9 @@ and writes one file; nothing is simulated or recomputed here (the heat map is th
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -335,66 +337,97 @@ def write_figures(mission, out_dir: Path, workers: int = 1) -> list[Path]:
     out_dir:
         An existing directory.
     workers:
-        Draw the figures in this many processes (``formplan run`` uses 2 on a machine with 2 cores or
-        more): the others are forked from this one (no pickling, no re-import) and draw their share
-        while this process draws its own. A figure a child did not write (it failed, or was killed
-        after :data:`CHILD_TIMEOUT` s) is drawn here afterwards; without ``os.fork`` all are drawn here.
+        Draw the figures in this many processes (see :func:`draw_jobs`; ``formplan run`` uses 2 on a
+        machine with 2 cores or more).
 
     Returns
     -------
     list of Path
         The files written, in the same order whatever ``workers``.
     """
+    return draw_jobs(figure_jobs(mission, out_dir), workers)
+
+
+@dataclass(frozen=True)
+class DrawJob:
+    """One drawing of the report: ``draw()`` writes ``files`` (those of them that exist afterwards are
+    the job's output); ``cost`` is its relative drawing time, for sharing jobs out."""
+
+    files: tuple[Path, ...]
+    draw: Callable[[], Any]
+    cost: float = 1.0
+
+
+def figure_jobs(mission, out_dir: Path) -> list[DrawJob]:
+    """The figures :func:`write_figures` draws, as jobs (costs: relative times measured on paper-plant)."""
     out_dir = Path(out_dir)
-    jobs: list[tuple[Path, Any]] = []
+    jobs: list[DrawJob] = []
+
+    def job(name: str, fn: Callable[[Path], Any], cost: float = 1.0) -> DrawJob:
+        path = out_dir / name
+        return DrawJob((path,), lambda: fn(path), cost)
+
     if mission.plan is not None or mission.smoothed is not None:
-        jobs.append((out_dir / "path.png", lambda f: plot_path(mission, f)))
+        jobs.append(job("path.png", lambda f: plot_path(mission, f), 2.5))
     sim = mission.simulation
     if sim is not None:
-        jobs += [(out_dir / "trajectory.png", lambda f: plot_trajectory(sim, f)),
-                 (out_dir / "tracking_error.png", lambda f: plot_tracking_error(sim, f)),
-                 (out_dir / "velocity_x.png", lambda f: plot_velocity(sim, 0, f)),
-                 (out_dir / "velocity_y.png", lambda f: plot_velocity(sim, 1, f)),
-                 (out_dir / "dose.png", lambda f: plot_dose(sim, f)),
-                 (out_dir / "source_estimate.png", lambda f: plot_source_estimate(sim, f))]
+        jobs += [job("trajectory.png", lambda f: plot_trajectory(sim, f), 2.0),
+                 job("tracking_error.png", lambda f: plot_tracking_error(sim, f)),
+                 job("velocity_x.png", lambda f: plot_velocity(sim, 0, f)),
+                 job("velocity_y.png", lambda f: plot_velocity(sim, 1, f)),
+                 job("dose.png", lambda f: plot_dose(sim, f)),
+                 job("source_estimate.png", lambda f: plot_source_estimate(sim, f))]
         if getattr(sim, "faults", None) is not None:
-            jobs.append((out_dir / "faults.png", lambda f: plot_faults(sim, f)))
+            jobs.append(job("faults.png", lambda f: plot_faults(sim, f)))
         if mission.baseline is not None:
             a, b = (sim, mission.baseline) if sim.settings.speed_limits else (mission.baseline, sim)
-            jobs.append((out_dir / "speed_limit_comparison.png", lambda f: plot_comparison(a, b, f)))
-    return _draw(jobs, workers)
+            jobs.append(job("speed_limit_comparison.png", lambda f: plot_comparison(a, b, f), 2.0))
+    return jobs
 
 
-#: Seconds a forked figure process may take before it is killed and its figures drawn in the parent.
-CHILD_TIMEOUT = 120.0
+#: Seconds a forked drawing process may take before it is killed and its jobs drawn in the parent.
+CHILD_TIMEOUT = 300.0
 
 
-def _draw(jobs: list[tuple[Path, Any]], workers: int) -> list[Path]:
-    """Run ``jobs`` (``(file, draw(file))``), shared round-robin over ``workers`` processes."""
+def draw_jobs(jobs: list[DrawJob], workers: int = 1) -> list[Path]:
+    """Run ``jobs`` in ``workers`` processes; return their files that exist, in the jobs' order.
+
+    The other processes are forked from this one (no pickling, no re-import: matplotlib and the
+    results are already in memory) and draw their share while this process draws its own; the shares
+    are balanced by ``cost`` (largest first, each to the least loaded). When a child fails, or is still
+    running after :data:`CHILD_TIMEOUT` s (it is then killed), its whole share is drawn here afterwards;
+    without ``os.fork`` everything is drawn here.
+    """
     import os
     import signal
     import time
 
     workers = max(1, min(int(workers), len(jobs)))
+    shares: list[list[DrawJob]] = [[] for _ in range(workers)]
     if workers == 1 or not hasattr(os, "fork"):
-        return [Path(draw(path)) for path, draw in jobs]
-    shares = [jobs[i::workers] for i in range(workers)]
-    children: dict[int, list[tuple[Path, Any]]] = {}
-    redraw: list[tuple[Path, Any]] = []
+        shares = [list(jobs)]
+    else:
+        load = [0.0] * workers
+        for j in sorted(jobs, key=lambda j: -j.cost):
+            w = load.index(min(load))
+            shares[w].append(j)
+            load[w] += j.cost
+    children: dict[int, list[DrawJob]] = {}
+    redraw: list[DrawJob] = []
     try:
         for share in shares[1:]:
             pid = os.fork()
             if pid == 0:  # the child: draw, then leave without running the parent's cleanup
                 code = 1
                 try:
-                    for path, draw in share:
-                        draw(path)
+                    for j in share:
+                        j.draw()
                     code = 0
                 finally:
                     os._exit(code)
             children[pid] = share
-        for path, draw in shares[0]:
-            draw(path)
+        for j in shares[0]:
+            j.draw()
         deadline = time.monotonic() + CHILD_TIMEOUT
         while children and time.monotonic() < deadline:
             for pid in list(children):
@@ -402,16 +435,16 @@ def _draw(jobs: list[tuple[Path, Any]], workers: int) -> list[Path]:
                 if done:
                     share = children.pop(pid)
                     if os.waitstatus_to_exitcode(status) != 0:
-                        redraw += share                # the child failed: its figures are drawn here
+                        redraw += share                # the child failed: its jobs are drawn here
             time.sleep(0.01)
     finally:
         for pid, share in children.items():            # still running (timeout, an interrupt): end it
             os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)
             redraw += share
-    for path, draw in redraw:
-        draw(path)
-    return [path for path, _ in jobs]
+    for j in redraw:
+        j.draw()
+    return [f for j in jobs for f in j.files if f.exists()]
 
 
 def draw_footprints(ax: Any, checker: Any, poses: np.ndarray, every: int, color: str = "tab:blue") -> None:

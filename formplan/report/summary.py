@@ -26,7 +26,7 @@ import numpy as np
 
 from formplan.sim.metrics import motion_error_max
 from formplan.report.animation import write_animation
-from formplan.report.figures import write_figures
+from formplan.report.figures import DrawJob, draw_jobs, figure_jobs
 
 
 def _num(v: Any) -> Any:
@@ -193,14 +193,16 @@ def write_report(mission, out_dir: Path, animation: bool = True, t_start: float 
     frames:
         Frames of the animation.
     workers:
-        Processes that draw the figures (see :func:`~formplan.report.write_figures`).
+        Processes that draw the figures and the animation (see :func:`~formplan.report.figures.draw_jobs`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    written = write_figures(mission, out_dir, workers=workers)
+    jobs = figure_jobs(mission, out_dir)
     if animation and mission.simulation is not None:
-        written += write_animation(mission.simulation, out_dir, frames=frames)
+        jobs.append(DrawJob((out_dir / "animation.gif", out_dir / "animation.mp4"),
+                            lambda: write_animation(mission.simulation, out_dir, frames=frames), 0.1 * frames))
+    written = draw_jobs(jobs, workers)
     mission.timings["report"] = time.perf_counter() - t0
     mission.timings["total"] = mission.timings.get("total", 0.0) + mission.timings["report"]
     if t_start is not None:
