@@ -147,7 +147,7 @@ def test_closest_pairs_is_the_smallest_pdist_of_each_step():
     from formplan.sim.record import closest_pairs
 
     rng = np.random.default_rng(3)
-    for n in (2, 7, 31):
+    for n in (2, 7, 31, 40):
         pos = rng.normal(size=(57, n, 2))
         expect = np.array([pdist(p).min() for p in pos])
         np.testing.assert_array_equal(closest_pairs(pos), expect)

@@ -128,11 +128,16 @@ class SimulationResult:
 def closest_pairs(pos: np.ndarray, chunk_values: int = 1 << 21) -> np.ndarray:
     """``(T,)`` the smallest distance between two robots at each step of ``(T, n, 2)`` positions [m].
 
-    All pairs of a block of steps at once (blocks of at most ``chunk_values`` pair distances), not one
-    ``pdist`` call per step (its per-call cost was 0.1 ms, 0.5 s for a 200 s mission)."""
+    For small teams all pairs of a block of steps at once (blocks of at most ``chunk_values`` pair
+    distances): one ``pdist`` call per step cost 0.1 ms, 0.5 s for a 200 s mission of seven robots. From
+    32 robots on, ``pdist`` per step (its call cost is then small beside the pairs, and it copies less)."""
     T, n = pos.shape[:2]
     if n < 2:
         return np.full(T, np.inf)
+    if n >= 32:
+        from scipy.spatial.distance import pdist
+
+        return np.array([pdist(p).min() for p in pos])
     i, j = np.triu_indices(n, 1)
     out = np.empty(T)
     step = max(1, chunk_values // len(i))
