@@ -386,7 +386,7 @@ def figure_jobs(mission, out_dir: Path) -> list[DrawJob]:
 
 
 #: Seconds a forked drawing process may take before it is killed and its jobs drawn in the parent.
-CHILD_TIMEOUT = 300.0
+CHILD_TIMEOUT = 120.0
 
 
 def draw_jobs(jobs: list[DrawJob], workers: int = 1) -> list[Path]:
