@@ -126,8 +126,11 @@ def test_gradient_of_negative_log_likelihood():
     np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-3)
 
 
-def test_compiled_refinement_is_the_numpy_iteration():
-    """The compiled Fisher scoring (likelihood, gradient, information, the iteration) against numpy's."""
+def test_compiled_likelihood_refinement_and_grid_search():
+    """The compiled likelihood, gradient and information against numpy's; the compiled Fisher scoring
+    at a local optimum (scipy's bounded L-BFGS-B finds nothing lower); the grid search against numpy's."""
+    from scipy.optimize import minimize
+
     from formplan.sensing import _likelihood as lk
 
     f = field(S=5e7, eta=1e-4, B=0.5, at=(1.5, -2.0))
@@ -142,10 +145,16 @@ def test_compiled_refinement_is_the_numpy_iteration():
         np.testing.assert_allclose(g_c, g, rtol=1e-9, atol=1e-9 * np.abs(g).max())
         np.testing.assert_allclose(lk.fisher(th[0], th[1], math.exp(th[2]), p, t, *args),
                                    est.fisher(th[:2], math.exp(th[2]), p, t), rtol=1e-10)
-        ref, ref_f = est._refine_numpy(th, p, c, t)
-        got, got_f = est._refine(th, p, c, t)
-        np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-7)
-        assert got_f == pytest.approx(ref_f, rel=1e-10)
+        # the refinement ends at a local optimum of the likelihood: lower than its start, no gradient
+        # left, and scipy's bounded L-BFGS-B started there finds nothing lower
+        got, got_f = est._refine(th, p, c, t, iters=50)
+        assert got_f == pytest.approx(est._nll(got, p, c, t)[0], rel=1e-12) and got_f < nll
+        lo, hi = est._theta_box()
+        inside = (got > lo + 1e-6) & (got < hi - 1e-6)
+        g = est._nll(got, p, c, t)[1]
+        assert np.all(np.abs(g[inside]) <= 1e-3 * max(1.0, abs(got_f)))
+        ref = minimize(lambda x: est._nll(x, p, c, t), got, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)))
+        assert ref.fun >= got_f - 1e-7 * abs(got_f)
     for factor in (1, 4):   # the grid search, on the data and on merged bins
         bp, bc, bt = est._binned(factor)
         (pos, s), (pos_ref, s_ref) = est._grid_search(bp, bc, bt), est._grid_search_numpy(bp, bc, bt)

@@ -14,29 +14,32 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _row_sum(w, a, x):
+    """``sum_j w[a, j] x[j]`` for ``(n, 2)`` ``x``, in index order."""
+    sx = 0.0
+    sy = 0.0
+    for j in range(w.shape[1]):
+        sx += w[a, j] * x[j, 0]
+        sy += w[a, j] * x[j, 1]
+    return sx, sy
+
+
 @njit(cache=True, nogil=True)
 def sweeps(w, gamma, followers, gain, relaxation, p, v, rounds):
     """``rounds`` relaxed Jacobi sweeps of eq. (5) with ``p`` frozen; the followers' rows of ``v`` are
     overwritten with each round's result (see :meth:`formplan.control.FollowerLaw.sweeps`)."""
-    nf, n = w.shape
+    nf = w.shape[0]
     p_term = np.empty((nf, 2))
     for a in range(nf):
-        sx = 0.0
-        sy = 0.0
-        for j in range(n):
-            sx += w[a, j] * p[j, 0]
-            sy += w[a, j] * p[j, 1]
+        sx, sy = _row_sum(w, a, p)
         i = followers[a]
         p_term[a, 0] = gain * (sx - gamma[a] * p[i, 0])
         p_term[a, 1] = gain * (sy - gamma[a] * p[i, 1])
     new = np.empty((nf, 2))
     for _ in range(rounds):
         for a in range(nf):
-            sx = 0.0
-            sy = 0.0
-            for j in range(n):
-                sx += w[a, j] * v[j, 0]
-                sy += w[a, j] * v[j, 1]
+            sx, sy = _row_sum(w, a, v)
             new[a, 0] = (p_term[a, 0] + sx) / gamma[a]
             new[a, 1] = (p_term[a, 1] + sy) / gamma[a]
         for a in range(nf):

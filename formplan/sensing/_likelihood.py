@@ -1,10 +1,12 @@
 """The estimator's local refinement compiled (numba): Fisher scoring on ``(x, y, log S)`` in one call.
 
-:meth:`SourceEstimator._refine_numpy` is the reference: per iteration one Fisher information, one 3x3
-solve and a step-halving line search, each a handful of numpy calls over the data (a few thousand
-bins), ~10 ms a refinement of which most was per-call overhead. Same formulas and the same order of
-operations per bin; the sums over bins run in order (numpy sums pairwise) and the 3x3 system is solved by
-Gaussian elimination with partial pivoting (numpy: LAPACK), so results agree to rounding (tested).
+The numpy version took per iteration one Fisher information, one 3x3 solve and a step-halving line
+search, each a handful of numpy calls over the data (a few thousand bins), ~10 ms a refinement of which
+most was per-call overhead. The likelihood, its gradient and the information here are
+:meth:`SourceEstimator._nll`'s and :meth:`SourceEstimator.fisher`'s formulas per bin (tested equal to
+rounding: the sums over bins run in order, numpy's pairwise); the 3x3 system is solved by Gaussian
+elimination with partial pivoting. The refinement is tested against scipy's bounded L-BFGS-B on the
+same likelihood; the grid search against the numpy search it replaced.
 
 Imported (and compiled, or loaded from numba's cache) at the first refinement.
 """
@@ -99,7 +101,7 @@ def _solve3(h, g):
 @njit(cache=True, nogil=True)
 def refine(th0, lo, hi, iters, p, c, t, r_d, eff, mu, bg):
     """Fisher scoring from ``th0`` with step halving inside ``[lo, hi]``: ``(theta, nll)``
-    (SourceEstimator._refine_numpy)."""
+    (SourceEstimator._refine)."""
     th = np.minimum(np.maximum(th0, lo), hi)
     f, g = nll_and_gradient(th, p, c, t, r_d, eff, mu, bg)
     for _ in range(iters):

@@ -365,8 +365,8 @@ class SourceEstimator:
     def _refine(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
         """Fisher scoring on ``theta = (x, y, log S)`` from ``x0`` with step halving; returns (theta, nll).
 
-        One compiled call (:func:`formplan.sensing._likelihood.refine`); :meth:`_refine_numpy` is the
-        same iteration in numpy.
+        One compiled call (:func:`formplan.sensing._likelihood.refine`, its likelihood and information
+        those of :meth:`_nll` and :meth:`fisher`).
         """
         from formplan.sensing._likelihood import refine
 
@@ -376,36 +376,6 @@ class SourceEstimator:
                          np.ascontiguousarray(c, dtype=float), np.ascontiguousarray(t, dtype=float),
                          float(f.detector_radius), float(f.efficiency), float(f.attenuation), float(f.background))
         return th, float(nll)
-
-    def _refine_numpy(self, x0: np.ndarray, p, c, t, iters: int = 12) -> tuple[np.ndarray, float]:
-        """:meth:`_refine` with this class's numpy likelihood and information (the tested reference)."""
-        lo, hi = self._theta_box()
-        th = np.clip(np.asarray(x0, float), lo, hi)
-        f, g = self._nll(th, p, c, t)
-        for _ in range(iters):
-            s = math.exp(th[2])
-            info = self.fisher(th[:2], s, p, t)
-            jac = np.diag([1.0, 1.0, s])                       # chain rule to log S
-            h = jac @ info @ jac + 1e-9 * np.eye(3)
-            try:
-                step = -np.linalg.solve(h, g)
-            except np.linalg.LinAlgError:
-                step = -g / max(np.abs(g).max(), 1.0)
-            alpha, moved = 1.0, False
-            for _ in range(20):
-                cand = np.clip(th + alpha * step, lo, hi)
-                fc, gc = self._nll(cand, p, c, t)
-                if fc <= f - 1e-4 * alpha * max(-(g @ step), 0.0):
-                    moved = True
-                    break
-                alpha *= 0.5
-            if not moved:
-                break
-            done = f - fc < 1e-9 * max(1.0, abs(f)) and np.all(np.abs(cand - th) < 1e-7 * (1 + np.abs(th)))
-            th, f, g = cand, fc, gc
-            if done:
-                break
-        return th, f
 
     def solve(self, t_now: float | None = None, grid: bool = True) -> SourceEstimate | None:
         """Estimate now from all data (grid search when ``grid``, then local refinement)."""
