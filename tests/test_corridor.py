@@ -231,3 +231,26 @@ def test_paper_plant_corridor_path_keeps_the_mission_clearance(seed):
     samples = fine_samples(res.path, float(np.max(np.linalg.norm(sc.formation.r_centered, axis=1))), res.check_step)
     assert float(np.min(sc.checker.clearance_batch(samples))) >= sc.mission.clearance - 1e-6
     assert res.min_clearance >= sc.mission.clearance - 1e-6
+
+
+@pytest.mark.slow
+def test_a_seeded_corridor_plan_does_not_depend_on_the_machines_speed(monkeypatch):
+    """The centre tree's budget is counted in iterations: slowing every cost query down (as a loaded
+    machine does) plans the same path. With the old 0.5 s budget paper-plant's tree found its path at
+    iteration 4,589 on an idle machine and not on a busy one."""
+    import time
+
+    from formplan.planning import corridor
+
+    sc = load_scenario("paper-plant")
+    fast = plan(sc, seed=0, stop_at_first=True)
+    real = corridor.CentreCost.segment
+
+    def slow(self, a, b):
+        time.sleep(2e-5)
+        return real(self, a, b)
+
+    monkeypatch.setattr(corridor.CentreCost, "segment", slow)
+    slowed = plan(sc, seed=0, stop_at_first=True)
+    assert fast.solved and slowed.solved
+    np.testing.assert_array_equal(fast.path, slowed.path)

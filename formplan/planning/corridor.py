@@ -9,7 +9,7 @@
    a centre being valid where the map's clearance is positive, with a clearance-aware cost: a
    motion costs its length times ``1 + w (1 - d / d_want)_+^2``, ``d`` the centre's distance to the
    nearest obstacle along it and ``d_want`` the distance the nominal formation needs. When the tree
-   finds no path in ``centre_time``, an A* over the map's free cells under the same cost does
+   finds no path within ``centre_iterations``, an A* over the map's free cells under the same cost does
    (:func:`grid_centre_path`). The path is then shortcut wherever the straight segment is valid and
    costs no more. The map's queries are compiled (:mod:`formplan.planning._centre`).
 3. **Convex regions.** The path is cut into pieces no longer than ``segment_length`` and each
@@ -73,11 +73,17 @@ class CorridorSettings:
         Largest gap between two headings of the centre map's footprints [rad].
     resolution:
         Centre map cell size [m] (``None``: chosen from the map's area).
+    centre_iterations:
+        Most iterations the centre's APF-RRT* runs (it stops earlier at the first solution when asked).
+        A budget in iterations, not seconds, so that a seeded plan is the same on a fast machine and a
+        loaded one (with a 0.5 s budget paper-plant's tree found its path at iteration 4,589 when the
+        machine was idle and not when it was busy, and the two runs planned different missions). The
+        default, 4,000 (~0.5 s on this project's machine: the tree finds the generated suite's centre
+        paths within 280-2,900 iterations, and the grid's search answers the rest in about 0.1 s,
+        ``python benchmarks/bench_plants.py``).
     centre_time:
-        Most seconds the centre's APF-RRT* runs (it stops earlier at the first solution when asked).
-        The default, 0.5 s, is where the generated suite's median time to a first path is least: the
-        tree finds most centre paths within 0.05-0.5 s, and the grid's search answers the rest in
-        about 0.1 s (``python benchmarks/bench_plants.py``).
+        Most seconds the centre's APF-RRT* runs: a safety cap for slow machines, well above what
+        ``centre_iterations`` take (a plan that hits it depends on the machine's speed again).
     clearance_weight:
         ``w`` of the centre's cost [-].
     segment_length:
@@ -93,7 +99,7 @@ class CorridorSettings:
     centre_planner:
         ``"apfrrtstar"``: APF-RRT* in the plane; ``"grid"``: A* over the centre map's free cells
         under the same cost; ``"auto"``: APF-RRT*, and the grid search when it finds no path in
-        ``centre_time`` or when the corridor along its path stays blocked.
+        ``centre_iterations`` or when the corridor along its path stays blocked.
     extra_cost:
         A further penalty of the centre's cost, ``f(points (k, 2)) -> (k,)`` [-], added to the clearance
         term (a search's predicted dose rate, say); None: none.
@@ -101,7 +107,8 @@ class CorridorSettings:
 
     heading_step: float = math.radians(10.0)
     resolution: float | None = None
-    centre_time: float = 0.5
+    centre_iterations: int = 3000
+    centre_time: float = 2.0
     clearance_weight: float = 4.0
     segment_length: float | None = None
     max_splits: int = 3
@@ -121,6 +128,8 @@ class CorridorSettings:
             v = getattr(self, k)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{k}: must be a positive number or None, got {v!r}")
+        if not (isinstance(self.centre_iterations, int) and self.centre_iterations >= 1):
+            raise ValueError(f"centre_iterations: must be a positive integer, got {self.centre_iterations!r}")
         if not (isinstance(self.slack, (int, float)) and math.isfinite(self.slack) and self.slack >= 0):
             raise ValueError(f"slack: must be a number >= 0, got {self.slack!r}")
         if not (isinstance(self.max_splits, int) and self.max_splits >= 0):
@@ -377,7 +386,7 @@ class CentrePath:
 
 def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limit: float, seed: int,
                 stop_at_first: bool, method: str = "apfrrtstar", start: np.ndarray | None = None,
-                goal: np.ndarray | None = None) -> CentrePath:
+                goal: np.ndarray | None = None, max_iterations: int | None = None) -> CentrePath:
     """APF-RRT* on the plane for the formation's centre, then shortcut (module docstring, step 2).
 
     Parameters
@@ -398,6 +407,9 @@ def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limi
         ``"apfrrtstar"``, ``"grid"`` or ``"auto"`` (:attr:`CorridorSettings.centre_planner`).
     start, goal:
         ``(2,)`` centres [m] (default: the mission's).
+    max_iterations:
+        The tree's iteration budget (:attr:`CorridorSettings.centre_iterations`; the scenario's
+        ``planner.max_iterations`` too, the smaller of the two when both are set).
     """
     start = scenario.pose("start")[:2] if start is None else np.asarray(start, float)[:2]
     goal = scenario.pose("goal")[:2] if goal is None else np.asarray(goal, float)[:2]
@@ -425,6 +437,9 @@ def plan_centre(scenario: Scenario, cmap: CentreMap, cost: CentreCost, time_limi
     opts["clearance_lipschitz"] = 1.0
     if opts["max_repulsion"] is None:
         opts["max_repulsion"] = 1.0
+    if max_iterations is not None:
+        given = opts.get("max_iterations")
+        opts["max_iterations"] = int(max_iterations if given is None else min(given, max_iterations))
     p = APFRRTstar(si, seed=seed, obstacle_info=checker, **opts)
     ss.setPlanner(p)
     ss.setup()
@@ -941,7 +956,8 @@ def corridor_path(scenario: Scenario, settings: CorridorSettings, time_limit: fl
         way = approach(scenario, checker, ok, start, tail[0][:2])
         head = way[::-1] if way else head
     centre = plan_centre(scenario, cmap, cost, min(float(time_limit), settings.centre_time), seed, stop_at_first,
-                         settings.centre_planner, start=head[-1][:2], goal=tail[0][:2])
+                         settings.centre_planner, start=head[-1][:2], goal=tail[0][:2],
+                         max_iterations=settings.centre_iterations)
     if not centre.solved:
         return CorridorOutcome(empty, False, reach, centre,
                                message=f"the centre planner found no path ({centre.status})")
