@@ -234,23 +234,40 @@ def test_paper_plant_corridor_path_keeps_the_mission_clearance(seed):
 
 
 @pytest.mark.slow
-def test_a_seeded_corridor_plan_does_not_depend_on_the_machines_speed(monkeypatch):
-    """The centre tree's budget is counted in iterations: slowing every cost query down (as a loaded
-    machine does) plans the same path. With the old 0.5 s budget paper-plant's tree found its path at
-    iteration 4,589 on an idle machine and not on a busy one."""
+@pytest.mark.parametrize("kind", ["yaml", "raster"])
+def test_a_seeded_corridor_plan_does_not_depend_on_the_machines_speed(monkeypatch, tmp_path, kind):
+    """The centre tree's budget is counted in iterations: on a generated plant whose tree finds its
+    path, slowing every cost query down (as a loaded machine does) until the tree takes longer than the
+    old 0.5 s budget allowed plans the same tree, iteration for iteration, and the same path."""
+    import sys
     import time
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.plants import generate_plant, suite_entries
     from formplan.planning import corridor
 
-    sc = load_scenario("paper-plant")
+    sc = load_scenario(generate_plant(*suite_entries()[9]).write(tmp_path)[kind])
+    trees = []
+    real_centre = corridor.plan_centre
+
+    def timed_centre(*a, **k):
+        t0 = time.perf_counter()
+        out = real_centre(*a, **k)
+        trees.append((out.method, out.iterations, time.perf_counter() - t0))
+        return out
+
+    monkeypatch.setattr(corridor, "plan_centre", timed_centre)
     fast = plan(sc, seed=0, stop_at_first=True)
     real = corridor.CentreCost.segment
 
     def slow(self, a, b):
-        time.sleep(2e-5)
+        time.sleep(5e-4)
         return real(self, a, b)
 
     monkeypatch.setattr(corridor.CentreCost, "segment", slow)
     slowed = plan(sc, seed=0, stop_at_first=True)
+    (m_fast, it_fast, _), (m_slow, it_slow, t_slow) = trees
+    assert m_fast == m_slow == "apfrrtstar" and it_fast == it_slow
+    assert t_slow > 0.5   # a 0.5 s budget would have stopped this tree before its path
     assert fast.solved and slowed.solved
     np.testing.assert_array_equal(fast.path, slowed.path)

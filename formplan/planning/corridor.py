@@ -78,9 +78,10 @@ class CorridorSettings:
         A budget in iterations, not seconds, so that a seeded plan is the same on a fast machine and a
         loaded one (with a 0.5 s budget paper-plant's tree found its path at iteration 4,589 when the
         machine was idle and not when it was busy, and the two runs planned different missions). The
-        default, 4,000 (~0.5 s on this project's machine: the tree finds the generated suite's centre
-        paths within 280-2,900 iterations, and the grid's search answers the rest in about 0.1 s,
-        ``python benchmarks/bench_plants.py``).
+        default, 3,000, takes ~0.35-0.45 s on this project's machine; the tree finds the generated
+        suite's centre paths within 280-2,900 iterations where it finds them at all, and the grid's
+        search answers the rest in about 0.1 s. At 4,000 one plant's tree finished at 3,602 with a
+        path 1.32x its lower bound where the grid's is 1.10x (``python benchmarks/bench_plants.py``).
     centre_time:
         Most seconds the centre's APF-RRT* runs: a safety cap for slow machines, well above what
         ``centre_iterations`` take (a plan that hits it depends on the machine's speed again).
